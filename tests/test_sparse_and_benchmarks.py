@@ -64,3 +64,103 @@ def test_em_is_monotone_and_theorem1_holds_on_every_benchmark(problems, name):
     assert all(b >= a - 1e-12 * abs(a) for a, b in zip(L, L[1:]))
     assert L[-1] > L[0]
     assert r.history[-1].value == pytest.approx(dp.evaluate(m, r.policy, method="dense"), abs=1e-6)
+
+
+def _joint_chain_dense(net, t):
+    """``P[(s, n), (s', m)]`` column by column from the kernel backup (the reference)."""
+    n = net.S * net.JN
+    eye = np.eye(n)
+    return np.stack([net.backup(t, eye[j].reshape(net.S, net.JN)).ravel() for j in range(n)], axis=1)
+
+
+@pytest.mark.parametrize("name,nodes", [("dectiger", (2, 3)), ("boxPushingUAI07", (2, 2)), ("Mars", (2, 1))])
+def test_block_chain_equals_the_kernel_steps(problems, name, nodes):
+    pytest.importorskip("scipy")
+    m = dp.load(problems / f"{name}.dpomdp", discount=0.9)
+    policy = dp.random_policy(m, nodes=nodes, seed=4)
+    net = sparse.compile_sparse(m, policy, force=True)
+    t = net.tables(policy)
+    P, PT = net.chain.matrices(t)
+    dense = _joint_chain_dense(net, t)
+    np.testing.assert_allclose(P.toarray(), dense, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(PT.toarray(), dense.T, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(dense.sum(axis=1), 1.0, atol=1e-12)  # a stochastic matrix
+    # Blocks only where the kernel reaches: (s, s') with some T(s'|s,a) > 0.
+    _, T, _, _ = dp.models.joint_tables(m)
+    reach = (T.sum(axis=1) > 0)
+    assert net.chain.n_blocks == int(reach.sum())
+
+
+@pytest.mark.parametrize("name,nodes", [("dectiger", (2, 2)), ("boxPushingUAI07", (2, 2))])
+def test_preconditioned_solves_equal_dense_solves(problems, name, nodes):
+    pytest.importorskip("scipy")
+    m = dp.load(problems / f"{name}.dpomdp", discount=0.9)
+    policy = dp.random_policy(m, nodes=nodes, seed=5)
+    net = sparse.compile_sparse(m, policy, force=True)
+    t = net.tables(policy)
+    A = np.eye(net.S * net.JN) - 0.9 * _joint_chain_dense(net, t)
+    b = np.random.default_rng(6).random((net.S, net.JN))
+    for blocks in (True, False):
+        solver = net.solver(t, 0.9, blocks=blocks)
+        assert (solver.coarse is not None) == blocks
+        np.testing.assert_allclose(solver.values(b).ravel(), np.linalg.solve(A, b.ravel()), atol=1e-11)
+        np.testing.assert_allclose(solver.occupancy(b).ravel(), np.linalg.solve(A.T, b.ravel()), atol=1e-11)
+
+
+def test_coarse_states_preconditioner_is_exact_on_node_constant_vectors(problems):
+    """``A M`` is the identity on vectors constant over nodes when the coarse
+    chain is exact there, i.e. when P maps such vectors to such vectors (a
+    one-node controller); and the preconditioner halves GMRES's work on Mars."""
+    pytest.importorskip("scipy")
+    m = dp.load(problems / "Mars.dpomdp", discount=0.9)
+    one = dp.random_policy(m, nodes=1, seed=0)
+    net = sparse.compile_sparse(m, one, force=True)
+    t = net.tables(one)
+    solver = net.solver(t, 0.9)
+    P, _ = net.chain.matrices(t)
+    y = np.random.default_rng(7).random((net.S, 1))
+    x = solver.coarse.apply(y)
+    np.testing.assert_allclose(x.ravel() - 0.9 * (P @ x.ravel()), y.ravel(), atol=1e-12)
+
+    policy = dp.random_policy(m, nodes=3, seed=0)
+    net = sparse.compile_sparse(m, policy)
+    t = net.tables(policy)
+    steps = {}
+    for blocks in (True, False):
+        solver = net.solver(t, 0.9, blocks=blocks)
+        calls = []
+        backup = solver._backup
+        solver._backup = lambda v: calls.append(1) or backup(v)
+        solver.values(net.reward_table(t))
+        steps[blocks] = len(calls)
+    assert steps[True] <= 0.6 * steps[False], steps
+
+
+def test_gmres_with_a_right_preconditioner():
+    rng = np.random.default_rng(1)
+    P = rng.dirichlet(np.ones(40), size=40)
+    A = np.eye(40) - 0.95 * P
+    b = rng.random(40)
+    inverse_diagonal = 1 / np.diag(A)
+    x = sparse.gmres(lambda v: A @ v, b, precondition=lambda v: inverse_diagonal * v)
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), atol=1e-11)
+    # An exact inverse as preconditioner: one Krylov step.
+    calls = []
+    inverse = np.linalg.inv(A)
+    x = sparse.gmres(lambda v: calls.append(1) or A @ v, b, precondition=lambda v: inverse @ v)
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), atol=1e-11)
+    assert len(calls) <= 3  # the initial residual, one step, the final check
+
+
+def test_sparse_e_step_without_scipy_blocks_equals_with(problems, monkeypatch):
+    """The numpy-only kernel steps (no block chain, no preconditioner) give the same counts."""
+    pytest.importorskip("scipy")
+    m = dp.load(problems / "boxPushingUAI07.dpomdp", discount=0.9)
+    policy = dp.random_policy(m, nodes=2, seed=8)
+    with_blocks, L1 = sparse.sparse_e_step(m, policy, reward_scale(m))
+    net = sparse.compile_sparse(m, policy)
+    monkeypatch.setattr(net, "chain", None)
+    without, L2 = sparse.sparse_e_step(m, policy, reward_scale(m))
+    assert L1 == pytest.approx(L2, rel=1e-12)
+    for key in with_blocks:
+        np.testing.assert_allclose(with_blocks[key], without[key], rtol=0, atol=1e-10)

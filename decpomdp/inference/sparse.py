@@ -154,6 +154,147 @@ class SparseKernel2D:
         return self._apply(self.by_col, x, self.n_cols)
 
 
+class BlockChain:
+    """The joint chain ``P[(s, n), (s', m)]`` as block-sparse matrices, rebuilt per iteration.
+
+    Only reachable state pairs ``(s, s')`` carry a block (Mars rovers: 3,040
+    of 65,536), each a dense ``JN x JN`` table over (node, next node)::
+
+        P[(s, n), (s', m)] = sum_{a, o} pi(a | n) K[(s, a), (s', o)] lam(m | n, o)
+
+    Everything that depends only on the kernel's pattern (the pairs, which
+    ``(pair, o)`` combinations occur, the transposed block order) is worked
+    out once; an iteration costs one sparse product with the joint action
+    table and one elementwise product with the joint node table.  A matrix
+    product with the block matrix is then 3-4x cheaper than the kernel's
+    three-step backup (:meth:`SparseNetwork.backup`, kept as the reference),
+    and GMRES needs about 40 of them per message.  Needs ``scipy.sparse``.
+    """
+
+    def __init__(self, k: SparseKernel, JA: int, JO: int, JN: int):
+        import scipy.sparse as sp
+
+        self._sp = sp
+        S = k.n_states
+        self.S, self.JN, self.JO = S, JN, JO
+        ja = np.ravel_multi_index(tuple(k.actions), k.action_sizes)
+        jo = np.ravel_multi_index(tuple(k.observations), k.observation_sizes)
+        pair_key = k.s * S + k.s_next  # sorted by s, then s' (block-row order)
+        pairs, pair_of_entry = np.unique(pair_key, return_inverse=True)
+        combos, combo_of_entry = np.unique(pair_of_entry * JO + jo, return_inverse=True)
+        self.combo_obs = combos % JO
+        combo_pair = combos // JO
+        # Combinations are sorted by pair: the first of each pair starts its segment.
+        self.combo_starts = np.flatnonzero(np.r_[True, combo_pair[1:] != combo_pair[:-1]])
+        self.single = combos.size == pairs.size  # one observation per pair: no segment sums
+        self.weights = sp.csr_matrix((k.weight, (combo_of_entry, ja)), shape=(combos.size, JA))
+        rows, cols = pairs // S, pairs % S
+        self.indices = cols.astype(np.int32)
+        self.indptr = np.searchsorted(rows, np.arange(S + 1)).astype(np.int32)
+        order_t = np.lexsort((rows, cols))  # the transpose's blocks, by s' then s
+        self.order_t = order_t
+        self.indices_t = rows[order_t].astype(np.int32)
+        self.indptr_t = np.searchsorted(cols[order_t], np.arange(S + 1)).astype(np.int32)
+        self.n_blocks = pairs.size
+
+    def blocks(self, t: "JointPolicyTables"):
+        """``(n_blocks, JN, JN)``: each reachable pair's table ``[n, m]``."""
+        c = self.weights @ t.pi  # [(pair, o), n] = sum_a K pi
+        lam = t.lam.reshape(self.JN, self.JO, self.JN).transpose(1, 2, 0)  # [o, n, m]
+        g = c[:, :, None] * lam[self.combo_obs]
+        return g if self.single else np.add.reduceat(g, self.combo_starts, axis=0)
+
+    def matrices(self, t: "JointPolicyTables"):
+        """``(P, P.T)`` as ``scipy.sparse.bsr_matrix`` over the flattened (S, JN) interface."""
+        data = np.ascontiguousarray(self.blocks(t))  # scipy would copy a strided one every product
+        shape = (self.S * self.JN,) * 2
+        bsr = self._sp.bsr_matrix
+        forward = bsr((data, self.indices, self.indptr), shape=shape)
+        data_t = np.ascontiguousarray(data[self.order_t].transpose(0, 2, 1))
+        return forward, bsr((data_t, self.indices_t, self.indptr_t), shape=shape)
+
+    @staticmethod
+    def coarse(matrix, gamma: float) -> CoarseStates:
+        """The coarse-state preconditioner of ``I - gamma P`` (``matrix``: ``P`` from :meth:`matrices`)."""
+        return CoarseStates(matrix, gamma)
+
+
+class CoarseStates:
+    """The chain averaged over joint nodes: ``(I - gamma Pc)`` with
+    ``Pc[s, s'] = (1/JN) sum_{n, m} P[(s, n), (s', m)]``, factorised once.
+
+    The slow modes of the joint chain (Mars rovers: the 25 eigenvalues above
+    0.6 of a random 3-node policy) lie almost wholly in the vectors that are
+    constant over nodes (99% of each eigenvector's norm), so solving that
+    subspace exactly halves GMRES's iterations.  The two-level right
+    preconditioner is ``M = Pr Ac^-1 R + (I - Pr R)``, ``R`` the average over
+    nodes and ``Pr`` the copy to every node; ``M`` is invertible for any
+    policy (``Ac`` is, for ``gamma < 1``), so GMRES converges whatever the
+    subspace catches.  The transposed system uses ``Ac^T`` (the Galerkin
+    coarse operator of ``A^T``) with the same factors.
+    """
+
+    #: Dense LU up to this many states, sparse LU above.
+    DENSE_MAX = 600
+
+    def __init__(self, matrix, gamma: float):
+        S, JN = matrix.shape[0] // matrix.blocksize[0], matrix.blocksize[0]
+        self.S, self.JN = S, JN
+        sums = matrix.data.reshape(matrix.data.shape[0], -1).sum(axis=1) * (gamma / JN)
+        rows = np.repeat(np.arange(S), np.diff(matrix.indptr))
+        self._average = np.full(JN, 1.0 / JN)
+        if S <= self.DENSE_MAX:
+            # LAPACK directly: the solve runs once per GMRES step, and the
+            # scipy.linalg wrappers' checks cost more than its arithmetic.
+            from scipy.linalg.lapack import dgetrf, dgetrs
+
+            coarse = np.eye(S, order="F")
+            coarse[rows, matrix.indices] -= sums  # (s, s') pairs are unique
+            lu, piv, info = dgetrf(coarse, overwrite_a=1)
+            if info != 0:  # cannot happen for gamma < 1 (diagonally dominant)
+                raise np.linalg.LinAlgError(f"coarse chain matrix is singular (LAPACK info {info})")
+            self._solve = lambda c, trans: dgetrs(lu, piv, c, trans=trans)[0]
+        else:
+            import scipy.sparse as sp
+            import scipy.sparse.linalg as spla
+
+            coarse = (sp.identity(S, format="csc") - sp.csc_matrix((sums, (rows, matrix.indices)), shape=(S, S)))
+            lu = spla.splu(coarse.tocsc())
+            self._solve = lambda c, trans: lu.solve(c, trans="T" if trans else "N")
+
+    def apply(self, y, transpose: bool = False):
+        """``M y`` (or the transposed system's ``M``) for ``y`` of shape (S, JN)."""
+        mean = y @ self._average
+        return y + (self._solve(mean, 1 if transpose else 0) - mean)[:, None]
+
+
+class ChainSolver:
+    """Solves ``(I - gamma P) x = b`` (values) and ``(I - gamma P^T) x = b``
+    (occupancies) on (S, JN) arrays by GMRES, with an optional
+    :class:`CoarseStates` preconditioner.
+
+    ``backup(x)`` is ``P x`` and ``forward(x)`` is ``P^T x``, both on (S, JN) arrays.
+    """
+
+    def __init__(self, gamma, shape, backup, forward, coarse: CoarseStates | None = None):
+        self.gamma, self.shape, self.coarse = gamma, shape, coarse
+        self._backup, self._forward = backup, forward
+
+    def _solve(self, step, b, tol, transpose):
+        gamma = self.gamma
+        apply = (lambda x: x - gamma * step(x))
+        precondition = None if self.coarse is None else (lambda y: self.coarse.apply(y, transpose))
+        return gmres(apply, b.reshape(self.shape), tol=tol, precondition=precondition)
+
+    def values(self, b, tol: float = 1e-12):
+        """``x`` with ``x - gamma P x = b``: discounted sums of ``b`` along the chain."""
+        return self._solve(self._backup, b, tol, False)
+
+    def occupancy(self, b, tol: float = 1e-12):
+        """``x`` with ``x - gamma P^T x = b``: discounted occupancies from ``b``."""
+        return self._solve(self._forward, b, tol, True)
+
+
 class JointPolicyTables:
     """One iteration's joint controller tables (the sparse path works on the joint node).
 
@@ -201,6 +342,10 @@ class SparseNetwork:
             [Slot([n[i], o[i], m[i]], (self.sizes[i], self.osizes[i], self.sizes[i]), f"lam{i}")
              for i in range(N)], [*m, *o, *n])
         self._joint_nu = Contraction([Slot([n[i]], (self.sizes[i],), f"nu{i}") for i in range(N)], n)
+        try:
+            self.chain = BlockChain(k, self.JA, self.JO, self.JN)
+        except ImportError:  # scipy is the optional extra [fast]
+            self.chain = None
 
     # -- tables -------------------------------------------------------------------
     def tables(self, policy) -> JointPolicyTables:
@@ -231,6 +376,25 @@ class SparseNetwork:
         """``Y[s', (o, n)] = sum_{s, a} alpha pi K`` as (S, JO * JN)."""
         U = (alpha[:, None, :] * t.pi[None]).reshape(self.S * self.JA, self.JN)
         return self.matrix.tdot(U).reshape(self.S, self.JO * self.JN)
+
+    def solver(self, t, gamma: float, blocks: bool | None = None) -> "ChainSolver":
+        """The :class:`ChainSolver` of ``(I - gamma P)`` for tables ``t``.
+
+        ``blocks``: products with the block-sparse chain (:class:`BlockChain`)
+        and the coarse-state preconditioner (the default where scipy is
+        installed), or ``False`` for the kernel steps :meth:`backup` and
+        :meth:`forward` without a preconditioner (the numpy-only path).
+        """
+        if blocks is None:
+            blocks = self.chain is not None
+        if not blocks:
+            return ChainSolver(gamma, (self.S, self.JN), lambda x: self.backup(t, x),
+                               lambda x: self.forward(t, x))
+        chain = self.chain if self.chain is not None else BlockChain(self.kernel, self.JA, self.JO, self.JN)
+        P, PT = chain.matrices(t)
+        shape = (self.S, self.JN)
+        return ChainSolver(gamma, shape, lambda x: (P @ x.reshape(-1)).reshape(shape),
+                           lambda x: (PT @ x.reshape(-1)).reshape(shape), chain.coarse(P, gamma))
 
     def backup(self, t, V):
         """``(P V)(s, n) = sum P(s', n' | s, n) V(s', n')`` on (S, JN) arrays."""
@@ -284,7 +448,8 @@ def compile_sparse(model, policy, force: bool = False) -> SparseNetwork:
 
 
 
-def gmres(apply, b, x0=None, tol: float = 1e-12, restart: int = 60, max_restarts: int = 100):
+def gmres(apply, b, x0=None, tol: float = 1e-12, restart: int = 60, max_restarts: int = 100,
+          precondition=None):
     """Solve ``apply(x) = b`` by restarted GMRES (numpy only).
 
     Arnoldi with classical Gram-Schmidt, repeated when the first pass lost
@@ -293,6 +458,10 @@ def gmres(apply, b, x0=None, tol: float = 1e-12, restart: int = 60, max_restarts
     per-step bookkeeping is scalar, numpy calls would cost more than the
     arithmetic); stops when the residual's 2-norm is below
     ``tol * max(1, |b|_max)``.
+
+    ``precondition`` (a function ``M``) preconditions on the right: GMRES
+    runs on ``y -> apply(M(y))`` and returns ``x = M(y)``, so the residual
+    it minimises, and the stopping test, are those of the original system.
 
     Examples
     --------
@@ -317,7 +486,8 @@ def gmres(apply, b, x0=None, tol: float = 1e-12, restart: int = 60, max_restarts
         Q[0] = r / beta
         cs, sn, g, columns = [], [], [beta], []
         for j in range(restart):
-            v = apply(Q[j].reshape(shape)).reshape(-1)
+            q = Q[j] if precondition is None else precondition(Q[j].reshape(shape)).reshape(-1)
+            v = apply(q.reshape(shape)).reshape(-1)
             basis = Q[: j + 1]
             before = math.sqrt(float(v @ v))
             h = basis @ v
@@ -348,7 +518,8 @@ def gmres(apply, b, x0=None, tol: float = 1e-12, restart: int = 60, max_restarts
         for i, col in enumerate(columns):
             R[: len(col), i] = col
         y = np.linalg.solve(R, np.array(g[:k]))
-        x = x + y @ Q[:k]
+        step = y @ Q[:k]
+        x = x + (step if precondition is None else precondition(step.reshape(shape)).reshape(-1))
     raise RuntimeError("GMRES did not converge")
 
 
@@ -359,8 +530,9 @@ def sparse_messages(model, policy, scale, tol: float = 1e-12, force: bool = Fals
     t = net.tables(policy)
     reward = net.reward_table(t, scale.rmin, scale.span)
     start = net.initial_table(t)
-    beta = (1 - gamma) * gmres(lambda x: x - gamma * net.backup(t, x), reward, tol=tol)
-    alpha = (1 - gamma) * gmres(lambda x: x - gamma * net.forward(t, x), start, tol=tol)
+    solver = net.solver(t, gamma)
+    beta = (1 - gamma) * solver.values(reward, tol)
+    alpha = (1 - gamma) * solver.occupancy(start, tol)
     return net, t, alpha, beta, float(np.sum(start * beta))
 
 
@@ -383,5 +555,5 @@ def sparse_value(model, policy, gamma: float, force: bool = False) -> float:
     """Exact ``V(b0)`` on the sparse path (GMRES on ``(I - gamma P) V = R_pi``)."""
     net = compile_sparse(model, policy, force)
     t = net.tables(policy)
-    V = gmres(lambda x: x - gamma * net.backup(t, x), net.reward_table(t), tol=1e-13)
+    V = net.solver(t, gamma).values(net.reward_table(t), tol=1e-13)
     return float(np.sum(net.initial_table(t) * V))
