@@ -7,16 +7,23 @@ same policy, median over repeats:
 * ours: :func:`decpomdp.em.em_iteration` (E-step messages and counts, M-step),
   on whichever path it takes for that model and policy -- ``linear`` (dense
   interface, one LU solve each way), ``series`` (message propagation) or
-  ``sparse`` (sparse transition-observation kernel, GMRES);
+  ``sparse`` (the joint chain as a block-sparse matrix over reachable state
+  pairs, GMRES preconditioned by the chain averaged over nodes);
 * reference: :func:`decpomdp.em.reference.paper_em_iteration` with
   ``steps=150``: the explicit joint Markov chain of the paper's equation (1)
   as a dense (nodes x states) matrix, built with ``numpy.einsum`` every
   iteration, 150 matrix-vector products each way for the messages, one einsum
   per parameter update.  Its flat tables are built once, outside the timing.
 
+The cost of our iteration depends on the policy (the sparse path's GMRES
+needs about twice the steps once controllers are nearly deterministic), so
+``--run K`` adds a second table: the mean time per iteration over a whole
+``run_em`` of K iterations from the same start, split into its first and last
+halves, beside the same reference (whose cost does not depend on the policy).
+
 Usage::
 
-    python benchmarks/em_speed.py [--nodes 2 3] [--repeats 9] [--models dectiger mars ...]
+    python benchmarks/em_speed.py [--nodes 2 3] [--repeats 9] [--models dectiger mars ...] [--run 3000]
 
 Benchmark files are looked up in ``../shared/problems`` beside the
 repository; a missing file is skipped with a note.
@@ -114,6 +121,16 @@ def measure(model, nodes: int, repeats: int, budget: float, seed: int = 0) -> di
             "size": model.n_states * nodes**model.n_agents}
 
 
+def run_times(model, nodes: int, iterations: int, seed: int = 0):
+    """Mean seconds per iteration over the first and second halves of a run of ``iterations``."""
+    from decpomdp.em import run_em
+
+    r = run_em(model, dp.random_policy(model, nodes=nodes, seed=seed), max_iter=iterations, tol=-1)
+    seconds = [h.seconds for h in r.history]
+    half = len(seconds) // 2
+    return seconds[half] / half, (seconds[-1] - seconds[half]) / (len(seconds) - 1 - half), len(seconds) - 1
+
+
 def verdict(name, nodes, ours_ms, ratio) -> str:
     target = TARGETS.get((name, nodes))
     if target is None:
@@ -132,6 +149,8 @@ def main(argv=None) -> None:
     parser.add_argument("--budget", type=float, default=4.0,
                         help="seconds per cell after which timing stops (at least 3 calls)")
     parser.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    parser.add_argument("--run", type=int, default=0, metavar="K",
+                        help="also time whole runs of K iterations (sparse-path models only; 0: off)")
     args = parser.parse_args(argv)
 
     threads = " ".join(f"{k}={v}" for k, v in sorted(os.environ.items()) if k.endswith("_NUM_THREADS"))
@@ -141,6 +160,7 @@ def main(argv=None) -> None:
               f"{'reference ms':>13s} {'speed-up':>9s}  target")
     print(header)
     print("-" * len(header))
+    runs = []
     for name in args.models:
         model = load(name)
         if model is None:
@@ -152,6 +172,17 @@ def main(argv=None) -> None:
             ratio = r["reference"] / r["ours"]
             print(f"{label:12s} {n:5d} {r['size']:12d} {r['path']:>7s} {ours_ms:10.3f} {ref_ms:13.3f} "
                   f"{ratio:8.1f}x  {verdict(name, n, ours_ms, ratio)}", flush=True)
+            if args.run and r["path"] == "sparse":
+                runs.append((name, label, n, ref_ms))
+    if runs:
+        print(f"\nwhole runs of {args.run} iterations from the same start (tol -1), mean ms per iteration")
+        header = f"{'model':12s} {'nodes':>5s} {'first half':>11s} {'second half':>12s} {'reference ms':>13s}  speed-up"
+        print(header)
+        print("-" * len(header))
+        for name, label, n, ref_ms in runs:
+            first, second, _ = run_times(load(name), n, args.run)
+            print(f"{label:12s} {n:5d} {first * 1e3:11.3f} {second * 1e3:12.3f} {ref_ms:13.3f}  "
+                  f"{ref_ms / (first * 1e3):.1f}x / {ref_ms / (second * 1e3):.1f}x", flush=True)
 
 
 if __name__ == "__main__":

@@ -164,3 +164,38 @@ def test_sparse_e_step_without_scipy_blocks_equals_with(problems, monkeypatch):
     assert L1 == pytest.approx(L2, rel=1e-12)
     for key in with_blocks:
         np.testing.assert_allclose(with_blocks[key], without[key], rtol=0, atol=1e-10)
+
+
+def test_sparse_messages_are_nonnegative_where_nodes_are_unreachable(problems):
+    """Node 2 is never entered and node 0 is the start: the true occupancy is 0
+    on (s, n) with n = 2 and wherever s is unreachable; the solves' round-off
+    there (about 1e-14 of either sign) must not reach the counts as negatives."""
+    m = dp.load(problems / "Mars.dpomdp", discount=0.9)
+    policy = dp.random_policy(m, nodes=3, seed=0)
+    nu = np.array([1.0, 0.0, 0.0])
+    lam = np.zeros_like(policy.controllers[0].lam)
+    lam[..., 0], lam[..., 1] = 0.7, 0.3
+    policy = dp.JointPolicy([c.with_tables({"nu": nu, "lam": lam}) for c in policy.controllers])
+    net, t, alpha, beta, likelihood = sparse.sparse_messages(m, policy, reward_scale(m))
+    assert alpha.min() >= 0 and beta.min() >= 0
+    node_two = np.array([2 in np.unravel_index(j, net.sizes) for j in range(net.JN)])
+    assert alpha[:, node_two].max() < sparse.MESSAGE_TOL  # round-off of the solve only
+    counts, _ = sparse.sparse_e_step(m, policy, reward_scale(m))
+    assert all(c.min() >= 0 for c in counts.values())
+    new = dp.em.m_step(policy, counts)
+    for c in new.controllers:
+        assert min(c.nu.min(), c.pi.min(), c.lam.min()) >= 0
+    assert likelihood == pytest.approx(e_step(m, policy, method="linear").likelihood, rel=1e-10)
+
+
+def test_likelihood_is_second_order_in_the_solve_tolerance(problems):
+    """With solves to 1e-5, ``s0 . beta`` errs by about 1e-6 while the bilinear
+    form returned as the likelihood errs by about the square of that."""
+    m = dp.load(problems / "boxPushingUAI07.dpomdp", discount=0.9)
+    policy = dp.random_policy(m, nodes=2, seed=9)
+    exact = e_step(m, policy, method="linear").likelihood
+    net, t, alpha, beta, likelihood = sparse.sparse_messages(m, policy, reward_scale(m), tol=1e-5)
+    first_order = float(np.sum(net.initial_table(t) * beta))
+    assert abs(first_order - exact) > 1e-9
+    assert abs(likelihood - exact) < 1e-12
+    assert abs(likelihood - exact) < 1e-4 * abs(first_order - exact)

@@ -16,14 +16,21 @@ def normalize_counts(counts: np.ndarray, table, floor: float = 0.0) -> np.ndarra
     (``(p + floor) / (1 + floor * k)``) so that parameters that reached zero
     can come back.
 
+    Expected counts are nonnegative; round-off in the message solves can leave
+    entries of about -1e-17 where the true count is 0, and these are set to 0
+    so that the new table is a distribution.
+
     Examples
     --------
     >>> from decpomdp.dbn import Factor
     >>> t = Factor([[0.5, 0.5], [0.5, 0.5]], ["n", "a"], children=["a"])
     >>> normalize_counts(np.array([[3.0, 1.0], [0.0, 0.0]]), t).tolist()
     [[0.75, 0.25], [0.5, 0.5]]
+    >>> normalize_counts(np.array([[3.0, -1e-17], [-1e-17, 0.0]]), t).tolist()
+    [[1.0, 0.0], [0.5, 0.5]]
     """
     axes = tuple(table.inds.index(c) for c in table.children)
+    counts = np.maximum(counts, 0.0)
     sums = counts.sum(axis=axes, keepdims=True)
     positive = sums > 0
     if positive.all():  # the usual case; the same numbers as the general branch

@@ -2,12 +2,25 @@
 
 For most benchmarks the combined transition-observation kernel
 ``P(s' | s, a) P(o | a, s')`` has only a few nonzero ``(s', o)`` per ``(s, a)``
-(Mars rovers: 16,128 of 151 million entries).  The kernel is stored as E
-entries ``(s_e, a_e, s'_e, o_e, w_e)``; every message step and expected count
-becomes an opt_einsum contraction over the entry index ``e`` of gathered
-controller tables (``pi_i[:, a_ie]``, ``lam_i[:, o_ie, :]``), planned once, followed
-by a scatter over states.  The geometric sums of messages are solved by GMRES
-with that step as the operator.
+(Mars rovers: 16,128 of 151 million entries).  The kernel is stored as a
+sparse ``(s, a) x (s', o)`` matrix (:class:`SparseKernel2D`).  Per iteration:
+
+* the joint controller tables (products of the agents' tables) are
+  contracted by planned opt_einsum expressions (:class:`JointPolicyTables`);
+* the joint chain ``P[(s, n), (s', m)]`` is assembled as a block-sparse
+  matrix with one dense node-by-node block per reachable state pair
+  (:class:`BlockChain`; needs scipy, extra ``[fast]``);
+* the messages, ``(I - gamma P) beta = r`` and ``(I - gamma P^T) alpha = b0``,
+  are solved by GMRES (:func:`gmres`) preconditioned by the chain averaged
+  over nodes, solved exactly (:class:`CoarseStates`); :class:`ChainSolver`
+  ties these together;
+* the expected counts take one kernel product each way
+  (:meth:`SparseNetwork.expected_counts`).
+
+Without scipy the kernel products run on sorted entry lists and the messages
+are solved by unpreconditioned GMRES over the kernel steps
+(:meth:`SparseNetwork.backup`, :meth:`SparseNetwork.forward`), which are also
+the reference the block chain is tested against.
 
 Applies to models with one state variable and Moore FSC controllers; anything
 else takes the general path of :mod:`decpomdp.inference.network`.
@@ -168,7 +181,8 @@ class BlockChain:
     table and one elementwise product with the joint node table.  A matrix
     product with the block matrix is then 3-4x cheaper than the kernel's
     three-step backup (:meth:`SparseNetwork.backup`, kept as the reference),
-    and GMRES needs about 40 of them per message.  Needs ``scipy.sparse``.
+    and preconditioned GMRES needs about 20 of them per message (Mars rovers,
+    3 nodes).  Needs ``scipy.sparse``.
     """
 
     def __init__(self, k: SparseKernel, JA: int, JO: int, JN: int):
@@ -274,6 +288,15 @@ class ChainSolver:
     :class:`CoarseStates` preconditioner.
 
     ``backup(x)`` is ``P x`` and ``forward(x)`` is ``P^T x``, both on (S, JN) arrays.
+
+    Examples
+    --------
+    >>> import numpy as np, decpomdp as dp
+    >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0)
+    >>> net = compile_sparse(m, pol, force=True); t = net.tables(pol)
+    >>> V = net.solver(t, 0.9).values(net.reward_table(t))  # (I - 0.9 P) V = R_pi
+    >>> bool(abs(np.sum(net.initial_table(t) * V) - dp.evaluate(m, pol, discount=0.9)) < 1e-9)
+    True
     """
 
     def __init__(self, gamma, shape, backup, forward, coarse: CoarseStates | None = None):
@@ -285,6 +308,10 @@ class ChainSolver:
         apply = (lambda x: x - gamma * step(x))
         precondition = None if self.coarse is None else (lambda y: self.coarse.apply(y, transpose))
         return gmres(apply, b.reshape(self.shape), tol=tol, precondition=precondition)
+
+    def operator(self, x):
+        """``(I - gamma P) x``."""
+        return x - self.gamma * self._backup(x)
 
     def values(self, b, tol: float = 1e-12):
         """``x`` with ``x - gamma P x = b``: discounted sums of ``b`` along the chain."""
@@ -523,25 +550,48 @@ def gmres(apply, b, x0=None, tol: float = 1e-12, restart: int = 60, max_restarts
     raise RuntimeError("GMRES did not converge")
 
 
-def sparse_messages(model, policy, scale, tol: float = 1e-12, force: bool = False):
-    """``(network, tables, alpha^, beta^, likelihood)`` on the sparse path, over (S, JN)."""
+#: GMRES tolerance of the E-step's messages: the residual's 2-norm relative to
+#: ``max(1, |b|_max)``.  The counts carry errors of about this size (relative);
+#: the likelihood is corrected to second order (see :func:`sparse_messages`).
+#: Measured on Mars rovers, 3 nodes, late in a run: 1e-12 takes 47 GMRES steps
+#: per message, 1e-10 takes 40.
+MESSAGE_TOL = 1e-10
+
+
+def sparse_messages(model, policy, scale, tol: float = MESSAGE_TOL, force: bool = False):
+    """``(network, tables, alpha^, beta^, likelihood)`` on the sparse path, over (S, JN).
+
+    With ``A = I - gamma P``, ``A x_b = r`` and ``A^T x_a = s0`` solved to
+    ``tol``, the likelihood ``(1 - gamma) s0 . x_b`` is taken as the bilinear
+    form ``(1 - gamma) (s0 . x_b + x_a . (r - A x_b))``, whose error is the
+    product of the two solves' errors (about ``tol**2``) instead of ``tol``.
+    """
     net = compile_sparse(model, policy, force)
     gamma = scale.gamma
     t = net.tables(policy)
     reward = net.reward_table(t, scale.rmin, scale.span)
     start = net.initial_table(t)
     solver = net.solver(t, gamma)
-    beta = (1 - gamma) * solver.values(reward, tol)
-    alpha = (1 - gamma) * solver.occupancy(start, tol)
-    return net, t, alpha, beta, float(np.sum(start * beta))
+    x_b = solver.values(reward, tol)
+    x_a = solver.occupancy(start, tol)
+    likelihood = (1 - gamma) * (float(np.sum(start * x_b)) + float(np.sum(x_a * (reward - solver.operator(x_b)))))
+    # Both solutions are nonnegative ((I - gamma P)^-1 = sum_k gamma^k P^k and
+    # the right-hand sides are); GMRES leaves round-off of either sign where
+    # they are 0 (unreachable (state, node) pairs, spread there by the coarse
+    # correction), which would give negative counts and, once an unreachable
+    # row's counts are all round-off, negative probabilities.
+    beta = (1 - gamma) * np.maximum(x_b, 0.0)
+    alpha = (1 - gamma) * np.maximum(x_a, 0.0)
+    return net, t, alpha, beta, likelihood
 
 
-def sparse_e_step(model, policy, scale, force: bool = False) -> tuple:
+def sparse_e_step(model, policy, scale, force: bool = False, tol: float = MESSAGE_TOL) -> tuple:
     """Pooled expected counts and the likelihood on the sparse path.
 
-    Returns ``(counts, likelihood)`` with ``counts[(id(controller), name)]``.
+    Returns ``(counts, likelihood)`` with ``counts[(id(controller), name)]``;
+    ``tol`` as in :func:`sparse_messages`.
     """
-    net, t, alpha, beta, likelihood = sparse_messages(model, policy, scale, force=force)
+    net, t, alpha, beta, likelihood = sparse_messages(model, policy, scale, tol=tol, force=force)
     nu, pi, lam = net.expected_counts(t, alpha, beta, net.reward_hat(scale.rmin, scale.span), scale.gamma)
     counts: dict = {}
     for i, c in enumerate(policy.controllers):
