@@ -268,3 +268,38 @@ def test_dbn_and_controller_pictures_and_dot(tmp_path, reference):
     dot = policy_dot(reference.policy, MODEL, threshold=0.05)
     kept = sum(int((c.lam >= 0.05).sum()) for c in reference.policy.controllers)
     assert dot.count(" -> ") == kept and "hear-left" in dot
+
+
+# -- the sparse path's anchor (incomplete-LU preconditioning) --------------------------
+def test_resume_on_the_sparse_path_keeps_the_anchor_and_the_trajectory(problems, tmp_path):
+    """Box pushing takes the sparse path, whose solves are preconditioned by the
+    ILU of the policy entering iteration 0, 25, 50 (the run's anchor).  Cut at
+    iteration 37 -- anchor 25 -- and resumed from the checkpoint file, the run
+    is bitwise the uninterrupted one."""
+    from decpomdp.em.run import ANCHOR_EVERY
+    from decpomdp.inference import sparse
+
+    model = dp.load(problems / "boxPushingUAI07.dpomdp", discount=0.9)
+    assert sparse.applies(model, dp.random_policy(model, 2, seed=0)) and ANCHOR_EVERY == 25
+    settings = dict(nodes=2, restarts=1, seed=5, max_iter=60, tol=-1.0)
+    full = solve(model, **settings)
+    path = tmp_path / "ck.json"
+    first = solve(model, **settings, callback=CtrlC(0, 37), checkpoint=path, checkpoint_every=10)
+    assert first.interrupted
+    state = load_checkpoint(path).partial[0]
+    assert state.iteration == 38 and state.anchor is not None and state.anchor is not state.policy
+    again = resume(model, path)
+    assert [r.likelihood for r in again.runs[0].history] == [r.likelihood for r in full.runs[0].history]
+    assert_same_policy(again.policy, full.policy)
+
+
+def test_an_anchor_changes_the_rounding_not_the_e_step(problems):
+    from decpomdp.em.estep import e_step
+
+    model = dp.load(problems / "Mars.dpomdp", discount=0.9)
+    old = dp.random_policy(model, 2, seed=1)
+    now = dp.em.em_iteration(model, dp.em.em_iteration(model, old)[0])[0]
+    plain, anchored = e_step(model, now), e_step(model, now, anchor=old)
+    assert anchored.likelihood == pytest.approx(plain.likelihood, rel=1e-13)
+    for key, value in plain.counts.items():
+        np.testing.assert_allclose(anchored.counts[key], value, rtol=0, atol=1e-9 * np.abs(value).max())

@@ -100,11 +100,14 @@ def test_preconditioned_solves_equal_dense_solves(problems, name, nodes):
     t = net.tables(policy)
     A = np.eye(net.S * net.JN) - 0.9 * _joint_chain_dense(net, t)
     b = np.random.default_rng(6).random((net.S, net.JN))
-    for blocks in (True, False):
-        solver = net.solver(t, 0.9, blocks=blocks)
-        assert (solver.coarse is not None) == blocks
+    anchor = dp.random_policy(m, nodes=nodes, seed=50)  # another policy's incomplete LU
+    solvers = [net.solver(t, 0.9, blocks=True), net.solver(t, 0.9, blocks=False),
+               net.solver(t, 0.9, anchor=anchor)]
+    assert [type(s.preconditioner).__name__ for s in solvers] == ["CoarseStates", "NoneType", "IncompleteLU"]
+    for solver in solvers:
         np.testing.assert_allclose(solver.values(b).ravel(), np.linalg.solve(A, b.ravel()), atol=1e-11)
         np.testing.assert_allclose(solver.occupancy(b).ravel(), np.linalg.solve(A.T, b.ravel()), atol=1e-11)
+    assert net.solver(t, 0.9, anchor=anchor).preconditioner is solvers[2].preconditioner  # factorised once
 
 
 def test_coarse_states_preconditioner_is_exact_on_node_constant_vectors(problems):
@@ -119,7 +122,7 @@ def test_coarse_states_preconditioner_is_exact_on_node_constant_vectors(problems
     solver = net.solver(t, 0.9)
     P, _ = net.chain.matrices(t)
     y = np.random.default_rng(7).random((net.S, 1))
-    x = solver.coarse.apply(y)
+    x = solver.preconditioner.apply(y)
     np.testing.assert_allclose(x.ravel() - 0.9 * (P @ x.ravel()), y.ravel(), atol=1e-12)
 
     policy = dp.random_policy(m, nodes=3, seed=0)

@@ -14,7 +14,13 @@ A checkpoint is a JSON document (``"format": "decpomdp-checkpoint/1"``)::
                    "records": [[iteration, likelihood, value, seconds], ...]}, ...],
      "partial": [{"restart": k, "iteration": i, "stopped": null,
                   "policy": {decpomdp-fsc/1}, "best_policy": {...}, "best_index": j,
-                  "records": [...]}, ...]}
+                  "anchor": {decpomdp-fsc/1} or null, "records": [...]}, ...]}
+
+``best_policy`` is null when it is ``policy`` (``"best_is_policy": true``), and
+``anchor`` (the run's preconditioning policy, see
+:data:`decpomdp.em.run.ANCHOR_EVERY`) is null when it is ``policy``
+(``"anchor_is_policy": true``) or not yet set; checkpoints without the key
+resume with the current policy as anchor.
 
 Floats are written with ``repr`` precision, so a loaded policy has bitwise
 the tables that were saved, and EM continued from it follows exactly the
@@ -120,7 +126,11 @@ def state_from_dict(doc) -> RunState:
         raise CheckpointError(f"checkpoint restart {k}: {len(records)} records for {doc['iteration']} iterations")
     best_index = int(doc["best_index"])
     best = policy if doc.get("best_is_policy") else _policy(doc["best_policy"], f"checkpoint restart {k} best")
-    return RunState(int(doc["iteration"]), policy, records, best, best_index, doc.get("stopped"))
+    if doc.get("anchor_is_policy"):
+        anchor = policy
+    else:
+        anchor = None if doc.get("anchor") is None else _policy(doc["anchor"], f"checkpoint restart {k} anchor")
+    return RunState(int(doc["iteration"]), policy, records, best, best_index, doc.get("stopped"), anchor)
 
 
 @dataclass
@@ -243,10 +253,13 @@ class Checkpointer:
         del rows[state.iteration:]
         rows.extend(_row(records[i]) for i in range(len(rows), state.iteration))
         best_is_policy = state.best_policy is state.policy
+        anchor_is_policy = state.anchor is not None and state.anchor is state.policy
+        anchor = None if anchor_is_policy or state.anchor is None else state.anchor.to_dict()
         head = {"restart": k, "iteration": state.iteration, "stopped": state.stopped,
                 "policy": None if state.policy is None else state.policy.to_dict(),
                 "best_policy": None if best_is_policy else state.best_policy.to_dict(),
-                "best_is_policy": best_is_policy, "best_index": state.best_index}
+                "best_is_policy": best_is_policy, "best_index": state.best_index,
+                "anchor": anchor, "anchor_is_policy": anchor_is_policy}
         return json.dumps(head)[:-1] + ', "records": [' + ", ".join(rows) + "]}"
 
     def write(self, model, settings: Settings, finished: dict, partial: dict, elapsed: float) -> None:

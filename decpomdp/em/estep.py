@@ -98,7 +98,7 @@ def _groups(model, policy, decompose: bool) -> list:
     return groups
 
 
-def e_step(model, policy, discount=None, method: str = "auto", decompose: bool = True) -> EStep:
+def e_step(model, policy, discount=None, method: str = "auto", decompose: bool = True, anchor=None) -> EStep:
     """Messages and expected counts of every controller table.
 
     Parameters
@@ -107,6 +107,11 @@ def e_step(model, policy, discount=None, method: str = "auto", decompose: bool =
         ``True``: each reward group on its relevant sub-network.  ``False``:
         each group on the whole network, counting only the agents relevant to
         it (the joint reference the decomposition must equal).
+    anchor : JointPolicy, optional
+        On the sparse path, the policy whose incomplete LU preconditions the
+        message solves (an EM run passes a recent policy, see
+        :data:`decpomdp.em.run.ANCHOR_EVERY`); other paths ignore it.  It
+        changes the solves' rounding, not their results.
 
     Examples
     --------
@@ -118,7 +123,7 @@ def e_step(model, policy, discount=None, method: str = "auto", decompose: bool =
     """
     total = reward_scale(model, discount)
     if method in ("auto", "sparse") and sparse.applies(model, policy):
-        counts, likelihood = sparse.sparse_e_step(model, policy, total)
+        counts, likelihood = sparse.sparse_e_step(model, policy, total, anchor=anchor)
         return EStep(counts, likelihood, total.value(likelihood), [])
     groups = _groups(model, policy, decompose)
     controllers = policy.controllers

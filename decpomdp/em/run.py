@@ -29,6 +29,13 @@ DEFAULT_MAX_ITER = 5000
 DEFAULT_TOL = 1e-8
 #: Default number of iterations between two checkpoints of a solve.
 DEFAULT_CHECKPOINT_EVERY = 100
+#: A run's *anchor* -- the policy whose incomplete LU preconditions the sparse
+#: path's message solves -- is the policy entering every ``ANCHOR_EVERY``-th
+#: iteration.  Measured on Mars rovers (3 nodes): factors 25 iterations old
+#: still cut GMRES from 21-47 steps to 13-14, and refactorising costs about
+#: one E-step.  The anchor is part of a run's state, so a resumed run uses
+#: the same factors and follows the uninterrupted trajectory bit for bit.
+ANCHOR_EVERY = 25
 
 
 @dataclass
@@ -69,6 +76,9 @@ class RunState:
         That record's index in ``history``.
     stopped : str or None
         ``"tolerance"`` or ``"max_iter"`` when the run has ended, else None.
+    anchor : JointPolicy or None
+        The policy that preconditions the sparse path's solves (see
+        :data:`ANCHOR_EVERY`); None before the first iteration.
 
     Examples
     --------
@@ -86,6 +96,7 @@ class RunState:
     best_policy: JointPolicy
     best_index: int
     stopped: str | None = None
+    anchor: JointPolicy | None = None
 
     @property
     def records(self) -> list:
@@ -203,11 +214,12 @@ class Settings:
 
 
 def em_iteration(model, policy: JointPolicy, discount=None, floor: float = 0.0, method: str = "auto",
-                 decompose: bool = True):
+                 decompose: bool = True, anchor: JointPolicy | None = None):
     """One EM iteration: E-step messages and counts, then the M-step.
 
     Returns ``(new_policy, estep_of_old_policy)``; the latter carries the old
-    policy's ``likelihood`` and ``value``.
+    policy's ``likelihood`` and ``value``.  ``anchor``: see
+    :func:`decpomdp.em.estep.e_step`.
 
     Examples
     --------
@@ -217,7 +229,7 @@ def em_iteration(model, policy: JointPolicy, discount=None, floor: float = 0.0, 
     >>> abs(msg.value - dp.evaluate(m, pol)) < 1e-9
     True
     """
-    estep = e_step(model, policy, discount, method=method, decompose=decompose)
+    estep = e_step(model, policy, discount, method=method, decompose=decompose, anchor=anchor)
     return m_step(policy, estep.counts, floor), estep
 
 
@@ -287,7 +299,7 @@ def run_em(model, policy: JointPolicy, max_iter: int = DEFAULT_MAX_ITER, tol: fl
         history = list(state.records)
         policy = state.policy
         committed = RunState(state.iteration, state.policy, history, state.best_policy, state.best_index,
-                             state.stopped)
+                             state.stopped, state.anchor)
         begin = state.iteration
         if start_time is None:
             start_time = time.perf_counter() - (history[-1].seconds if history else 0.0)
@@ -298,15 +310,18 @@ def run_em(model, policy: JointPolicy, max_iter: int = DEFAULT_MAX_ITER, tol: fl
     best = committed.best if committed and history else None
     best_index = committed.best_index if committed else -1
     stopped = committed.stopped if committed and committed.stopped else "max_iter"
+    anchor = committed.anchor if committed else None
     interrupted = False
     try:
         if committed is None or committed.stopped is None:
             for iteration in range(begin, max_iter + 1):
+                if anchor is None or iteration % ANCHOR_EVERY == 0:
+                    anchor = policy
                 if iteration == max_iter:
-                    msg = e_step(model, policy, discount, method=method)
+                    msg = e_step(model, policy, discount, method=method, anchor=anchor)
                     new = None
                 else:
-                    new, msg = em_iteration(model, policy, discount, floor, method)
+                    new, msg = em_iteration(model, policy, discount, floor, method, anchor=anchor)
                 record = Record(iteration, msg.likelihood, msg.value, time.perf_counter() - t0)
                 history.append(record)
                 if best is None or msg.likelihood >= best.likelihood:
@@ -314,7 +329,7 @@ def run_em(model, policy: JointPolicy, max_iter: int = DEFAULT_MAX_ITER, tol: fl
                 reason = _stop_reason(history, tol, new is None)
                 # One assignment commits the iteration: an interrupt before it
                 # leaves the previous state, one after it this state, never a mix.
-                committed = RunState(iteration + 1, new, history, best_policy, best_index, reason)
+                committed = RunState(iteration + 1, new, history, best_policy, best_index, reason, anchor)
                 if on_state is not None:
                     on_state(committed)
                 if callback is not None and callback(record, policy):

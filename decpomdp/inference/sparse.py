@@ -282,10 +282,43 @@ class CoarseStates:
         return y + (self._solve(mean, 1 if transpose else 0) - mean)[:, None]
 
 
+class IncompleteLU:
+    """An incomplete LU factorisation of ``I - gamma P`` of an *anchor* policy,
+    as the preconditioner for the policies of the following EM iterations.
+
+    Once controllers are nearly deterministic the joint chain is nearly a
+    set of cycles, whose slow modes are not constant over nodes: the
+    coarse-state preconditioner stops helping (Mars rovers, 3 nodes, after
+    2,000 iterations: 47 GMRES steps with it, 44 without), while an ILU cuts
+    the steps to 7.  Factorising costs about as much as a whole E-step (25 ms
+    there), but the factors of a policy 25 iterations old still give 13
+    steps, so a run refactorises only every few iterations (see
+    :data:`decpomdp.em.run.ANCHOR_EVERY`).  ``scipy.sparse.linalg.spilu``
+    with ``drop_tol=1e-3``, ``fill_factor=5`` (1e-2 halves the factors but
+    needs 17 steps; 1e-4 saves one step for 50% more fill).
+    """
+
+    DROP_TOL = 1e-3
+    FILL_FACTOR = 5
+
+    def __init__(self, matrix, gamma: float):
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spla
+
+        n = matrix.shape[0]
+        system = (sp.identity(n, format="csc") - gamma * matrix.tocsc()).tocsc()
+        self._ilu = spla.spilu(system, drop_tol=self.DROP_TOL, fill_factor=self.FILL_FACTOR)
+
+    def apply(self, y, transpose: bool = False):
+        """``(LU)^-1 y`` (``(LU)^-T y`` for the transposed system), ``y`` of shape (S, JN)."""
+        return self._ilu.solve(y.reshape(-1), trans="T" if transpose else "N").reshape(y.shape)
+
+
 class ChainSolver:
     """Solves ``(I - gamma P) x = b`` (values) and ``(I - gamma P^T) x = b``
-    (occupancies) on (S, JN) arrays by GMRES, with an optional
-    :class:`CoarseStates` preconditioner.
+    (occupancies) on (S, JN) arrays by GMRES, with an optional preconditioner
+    (:class:`CoarseStates` or :class:`IncompleteLU`: anything with
+    ``apply(y, transpose)``).
 
     ``backup(x)`` is ``P x`` and ``forward(x)`` is ``P^T x``, both on (S, JN) arrays.
 
@@ -299,14 +332,15 @@ class ChainSolver:
     True
     """
 
-    def __init__(self, gamma, shape, backup, forward, coarse: CoarseStates | None = None):
-        self.gamma, self.shape, self.coarse = gamma, shape, coarse
+    def __init__(self, gamma, shape, backup, forward, preconditioner=None):
+        self.gamma, self.shape, self.preconditioner = gamma, shape, preconditioner
         self._backup, self._forward = backup, forward
 
     def _solve(self, step, b, tol, transpose):
         gamma = self.gamma
         apply = (lambda x: x - gamma * step(x))
-        precondition = None if self.coarse is None else (lambda y: self.coarse.apply(y, transpose))
+        M = self.preconditioner
+        precondition = None if M is None else (lambda y: M.apply(y, transpose))
         return gmres(apply, b.reshape(self.shape), tol=tol, precondition=precondition)
 
     def operator(self, x):
@@ -369,6 +403,7 @@ class SparseNetwork:
             [Slot([n[i], o[i], m[i]], (self.sizes[i], self.osizes[i], self.sizes[i]), f"lam{i}")
              for i in range(N)], [*m, *o, *n])
         self._joint_nu = Contraction([Slot([n[i]], (self.sizes[i],), f"nu{i}") for i in range(N)], n)
+        self._anchor = None  # (anchor policy, gamma, IncompleteLU) of the last anchored solve
         try:
             self.chain = BlockChain(k, self.JA, self.JO, self.JN)
         except ImportError:  # scipy is the optional extra [fast]
@@ -404,13 +439,17 @@ class SparseNetwork:
         U = (alpha[:, None, :] * t.pi[None]).reshape(self.S * self.JA, self.JN)
         return self.matrix.tdot(U).reshape(self.S, self.JO * self.JN)
 
-    def solver(self, t, gamma: float, blocks: bool | None = None) -> "ChainSolver":
+    def solver(self, t, gamma: float, blocks: bool | None = None, anchor=None, policy=None) -> "ChainSolver":
         """The :class:`ChainSolver` of ``(I - gamma P)`` for tables ``t``.
 
-        ``blocks``: products with the block-sparse chain (:class:`BlockChain`)
-        and the coarse-state preconditioner (the default where scipy is
-        installed), or ``False`` for the kernel steps :meth:`backup` and
-        :meth:`forward` without a preconditioner (the numpy-only path).
+        ``blocks``: products with the block-sparse chain (:class:`BlockChain`,
+        the default where scipy is installed), or ``False`` for the kernel
+        steps :meth:`backup` and :meth:`forward` without a preconditioner (the
+        numpy-only path).  The block path is preconditioned by the
+        :class:`IncompleteLU` of ``anchor`` (a :class:`JointPolicy`; its
+        factors are kept until another anchor comes) or, without one, by
+        :class:`CoarseStates`.  ``policy``: the policy of ``t``, if known (an
+        anchor that is this policy reuses its chain).
         """
         if blocks is None:
             blocks = self.chain is not None
@@ -420,8 +459,18 @@ class SparseNetwork:
         chain = self.chain if self.chain is not None else BlockChain(self.kernel, self.JA, self.JO, self.JN)
         P, PT = chain.matrices(t)
         shape = (self.S, self.JN)
+        if anchor is None:
+            preconditioner = chain.coarse(P, gamma)
+        else:
+            held = self._anchor
+            # Identity, not equality: the run holds the anchor object, and a
+            # policy read back from a checkpoint is factorised afresh (same bits).
+            if held is None or held[0] is not anchor or held[1] != gamma:
+                A = P if anchor is policy else chain.matrices(self.tables(anchor))[0]
+                held = self._anchor = (anchor, gamma, IncompleteLU(A, gamma))
+            preconditioner = held[2]
         return ChainSolver(gamma, shape, lambda x: (P @ x.reshape(-1)).reshape(shape),
-                           lambda x: (PT @ x.reshape(-1)).reshape(shape), chain.coarse(P, gamma))
+                           lambda x: (PT @ x.reshape(-1)).reshape(shape), preconditioner)
 
     def backup(self, t, V):
         """``(P V)(s, n) = sum P(s', n' | s, n) V(s', n')`` on (S, JN) arrays."""
@@ -558,8 +607,11 @@ def gmres(apply, b, x0=None, tol: float = 1e-12, restart: int = 60, max_restarts
 MESSAGE_TOL = 1e-10
 
 
-def sparse_messages(model, policy, scale, tol: float = MESSAGE_TOL, force: bool = False):
+def sparse_messages(model, policy, scale, tol: float = MESSAGE_TOL, force: bool = False, anchor=None):
     """``(network, tables, alpha^, beta^, likelihood)`` on the sparse path, over (S, JN).
+
+    ``anchor``: a policy whose incomplete LU preconditions the solves (see
+    :meth:`SparseNetwork.solver`); it changes the rounding, not the solution.
 
     With ``A = I - gamma P``, ``A x_b = r`` and ``A^T x_a = s0`` solved to
     ``tol``, the likelihood ``(1 - gamma) s0 . x_b`` is taken as the bilinear
@@ -571,7 +623,7 @@ def sparse_messages(model, policy, scale, tol: float = MESSAGE_TOL, force: bool 
     t = net.tables(policy)
     reward = net.reward_table(t, scale.rmin, scale.span)
     start = net.initial_table(t)
-    solver = net.solver(t, gamma)
+    solver = net.solver(t, gamma, anchor=anchor, policy=policy)
     x_b = solver.values(reward, tol)
     x_a = solver.occupancy(start, tol)
     likelihood = (1 - gamma) * (float(np.sum(start * x_b)) + float(np.sum(x_a * (reward - solver.operator(x_b)))))
@@ -585,13 +637,13 @@ def sparse_messages(model, policy, scale, tol: float = MESSAGE_TOL, force: bool 
     return net, t, alpha, beta, likelihood
 
 
-def sparse_e_step(model, policy, scale, force: bool = False, tol: float = MESSAGE_TOL) -> tuple:
+def sparse_e_step(model, policy, scale, force: bool = False, tol: float = MESSAGE_TOL, anchor=None) -> tuple:
     """Pooled expected counts and the likelihood on the sparse path.
 
     Returns ``(counts, likelihood)`` with ``counts[(id(controller), name)]``;
-    ``tol`` as in :func:`sparse_messages`.
+    ``tol`` and ``anchor`` as in :func:`sparse_messages`.
     """
-    net, t, alpha, beta, likelihood = sparse_messages(model, policy, scale, tol=tol, force=force)
+    net, t, alpha, beta, likelihood = sparse_messages(model, policy, scale, tol=tol, force=force, anchor=anchor)
     nu, pi, lam = net.expected_counts(t, alpha, beta, net.reward_hat(scale.rmin, scale.span), scale.gamma)
     counts: dict = {}
     for i, c in enumerate(policy.controllers):
