@@ -294,8 +294,8 @@ class IncompleteLU:
     there), but the factors of a policy 25 iterations old still give 13
     steps, so a run refactorises only every few iterations (see
     :data:`decpomdp.em.run.ANCHOR_EVERY`).  ``scipy.sparse.linalg.spilu``
-    with ``drop_tol=1e-3``, ``fill_factor=5`` (1e-2 halves the factors but
-    needs 17 steps; 1e-4 saves one step for 50% more fill).
+    with ``drop_tol=1e-3``, ``fill_factor=5`` (1e-2 keeps 40% of the fill but
+    needs 17 steps; 1e-4 saves 1-2 steps for 50% more fill).
     """
 
     DROP_TOL = 1e-3
