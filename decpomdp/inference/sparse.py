@@ -11,9 +11,10 @@ sparse ``(s, a) x (s', o)`` matrix (:class:`SparseKernel2D`).  Per iteration:
   matrix with one dense node-by-node block per reachable state pair
   (:class:`BlockChain`; needs scipy, extra ``[fast]``);
 * the messages, ``(I - gamma P) beta = r`` and ``(I - gamma P^T) alpha = b0``,
-  are solved by GMRES (:func:`gmres`) preconditioned by the chain averaged
-  over nodes, solved exactly (:class:`CoarseStates`); :class:`ChainSolver`
-  ties these together;
+  are solved by GMRES (:func:`gmres`), preconditioned in an EM run by the
+  incomplete LU of a recent *anchor* policy (:class:`IncompleteLU`) and in a
+  lone E-step by the chain averaged over nodes, solved exactly
+  (:class:`CoarseStates`); :class:`ChainSolver` ties these together;
 * the expected counts take one kernel product each way
   (:meth:`SparseNetwork.expected_counts`).
 
