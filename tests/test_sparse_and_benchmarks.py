@@ -66,6 +66,14 @@ def test_em_is_monotone_and_theorem1_holds_on_every_benchmark(problems, name):
     assert r.history[-1].value == pytest.approx(dp.evaluate(m, r.policy, method="dense"), abs=1e-6)
 
 
+def _network(problems, name, nodes, seed, force=True):
+    """``(model, policy, sparse network, joint tables)`` for a benchmark file and a random policy."""
+    m = dp.load(problems / f"{name}.dpomdp", discount=0.9)
+    policy = dp.random_policy(m, nodes=nodes, seed=seed)
+    net = sparse.compile_sparse(m, policy, force=force)
+    return m, policy, net, net.tables(policy)
+
+
 def _joint_chain_dense(net, t):
     """``P[(s, n), (s', m)]`` column by column from the kernel backup (the reference)."""
     n = net.S * net.JN
@@ -76,10 +84,7 @@ def _joint_chain_dense(net, t):
 @pytest.mark.parametrize("name,nodes", [("dectiger", (2, 3)), ("boxPushingUAI07", (2, 2)), ("Mars", (2, 1))])
 def test_block_chain_equals_the_kernel_steps(problems, name, nodes):
     pytest.importorskip("scipy")
-    m = dp.load(problems / f"{name}.dpomdp", discount=0.9)
-    policy = dp.random_policy(m, nodes=nodes, seed=4)
-    net = sparse.compile_sparse(m, policy, force=True)
-    t = net.tables(policy)
+    m, policy, net, t = _network(problems, name, nodes, seed=4)
     P, PT = net.chain.matrices(t)
     dense = _joint_chain_dense(net, t)
     np.testing.assert_allclose(P.toarray(), dense, rtol=0, atol=1e-15)
@@ -94,10 +99,7 @@ def test_block_chain_equals_the_kernel_steps(problems, name, nodes):
 @pytest.mark.parametrize("name,nodes", [("dectiger", (2, 2)), ("boxPushingUAI07", (2, 2))])
 def test_preconditioned_solves_equal_dense_solves(problems, name, nodes):
     pytest.importorskip("scipy")
-    m = dp.load(problems / f"{name}.dpomdp", discount=0.9)
-    policy = dp.random_policy(m, nodes=nodes, seed=5)
-    net = sparse.compile_sparse(m, policy, force=True)
-    t = net.tables(policy)
+    m, policy, net, t = _network(problems, name, nodes, seed=5)
     A = np.eye(net.S * net.JN) - 0.9 * _joint_chain_dense(net, t)
     b = np.random.default_rng(6).random((net.S, net.JN))
     anchor = dp.random_policy(m, nodes=nodes, seed=50)  # another policy's incomplete LU
@@ -115,19 +117,14 @@ def test_coarse_states_preconditioner_is_exact_on_node_constant_vectors(problems
     chain is exact there, i.e. when P maps such vectors to such vectors (a
     one-node controller); and the preconditioner halves GMRES's work on Mars."""
     pytest.importorskip("scipy")
-    m = dp.load(problems / "Mars.dpomdp", discount=0.9)
-    one = dp.random_policy(m, nodes=1, seed=0)
-    net = sparse.compile_sparse(m, one, force=True)
-    t = net.tables(one)
+    m, one, net, t = _network(problems, "Mars", 1, seed=0)
     solver = net.solver(t, 0.9)
     P, _ = net.chain.matrices(t)
     y = np.random.default_rng(7).random((net.S, 1))
     x = solver.preconditioner.apply(y)
     np.testing.assert_allclose(x.ravel() - 0.9 * (P @ x.ravel()), y.ravel(), atol=1e-12)
 
-    policy = dp.random_policy(m, nodes=3, seed=0)
-    net = sparse.compile_sparse(m, policy)
-    t = net.tables(policy)
+    m, policy, net, t = _network(problems, "Mars", 3, seed=0, force=False)
     steps = {}
     for blocks in (True, False):
         solver = net.solver(t, 0.9, blocks=blocks)

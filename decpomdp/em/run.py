@@ -31,9 +31,10 @@ DEFAULT_TOL = 1e-8
 DEFAULT_CHECKPOINT_EVERY = 100
 #: A run's *anchor* -- the policy whose incomplete LU preconditions the sparse
 #: path's message solves -- is the policy entering every ``ANCHOR_EVERY``-th
-#: iteration.  Measured on Mars rovers (3 nodes): factors 25 iterations old
-#: still cut GMRES from 21-47 steps to 13-14, and refactorising costs about
-#: one E-step.  The anchor is part of a run's state, so a resumed run uses
+#: iteration.  Measured on Mars rovers (3 nodes) by
+#: ``benchmarks/gmres_steps.py``: factors 25 iterations old still cut GMRES
+#: from 19-40 steps per message to 8-14, and refactorising costs two or
+#: three E-steps.  The anchor is part of a run's state, so a resumed run uses
 #: the same factors and follows the uninterrupted trajectory bit for bit.
 ANCHOR_EVERY = 25
 

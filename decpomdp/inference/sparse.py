@@ -228,11 +228,6 @@ class BlockChain:
         data_t = np.ascontiguousarray(data[self.order_t].transpose(0, 2, 1))
         return forward, bsr((data_t, self.indices_t, self.indptr_t), shape=shape)
 
-    @staticmethod
-    def coarse(matrix, gamma: float) -> CoarseStates:
-        """The coarse-state preconditioner of ``I - gamma P`` (``matrix``: ``P`` from :meth:`matrices`)."""
-        return CoarseStates(matrix, gamma)
-
 
 class CoarseStates:
     """The chain averaged over joint nodes: ``(I - gamma Pc)`` with
@@ -240,8 +235,9 @@ class CoarseStates:
 
     The slow modes of the joint chain (Mars rovers: the 25 eigenvalues above
     0.6 of a random 3-node policy) lie almost wholly in the vectors that are
-    constant over nodes (99% of each eigenvector's norm), so solving that
-    subspace exactly halves GMRES's iterations.  The two-level right
+    constant over nodes (98.7% or more of each of the 12 leading
+    eigenvectors' norm), so solving that subspace exactly halves GMRES's
+    steps (37 to 18; ``python benchmarks/gmres_steps.py --eig``).  The two-level right
     preconditioner is ``M = Pr Ac^-1 R + (I - Pr R)``, ``R`` the average over
     nodes and ``Pr`` the copy to every node; ``M`` is invertible for any
     policy (``Ac`` is, for ``gamma < 1``), so GMRES converges whatever the
@@ -254,7 +250,6 @@ class CoarseStates:
 
     def __init__(self, matrix, gamma: float):
         S, JN = matrix.shape[0] // matrix.blocksize[0], matrix.blocksize[0]
-        self.S, self.JN = S, JN
         sums = matrix.data.reshape(matrix.data.shape[0], -1).sum(axis=1) * (gamma / JN)
         rows = np.repeat(np.arange(S), np.diff(matrix.indptr))
         self._average = np.full(JN, 1.0 / JN)
@@ -273,8 +268,8 @@ class CoarseStates:
             import scipy.sparse as sp
             import scipy.sparse.linalg as spla
 
-            coarse = (sp.identity(S, format="csc") - sp.csc_matrix((sums, (rows, matrix.indices)), shape=(S, S)))
-            lu = spla.splu(coarse.tocsc())
+            coarse = sp.identity(S, format="csc") - sp.csc_matrix((sums, (rows, matrix.indices)), shape=(S, S))
+            lu = spla.splu(coarse)
             self._solve = lambda c, trans: lu.solve(c, trans="T" if trans else "N")
 
     def apply(self, y, transpose: bool = False):
@@ -290,13 +285,15 @@ class IncompleteLU:
     Once controllers are nearly deterministic the joint chain is nearly a
     set of cycles, whose slow modes are not constant over nodes: the
     coarse-state preconditioner stops helping (Mars rovers, 3 nodes, after
-    2,000 iterations: 47 GMRES steps with it, 44 without), while an ILU cuts
-    the steps to 7.  Factorising costs about as much as a whole E-step (25 ms
-    there), but the factors of a policy 25 iterations old still give 13
-    steps, so a run refactorises only every few iterations (see
-    :data:`decpomdp.em.run.ANCHOR_EVERY`).  ``scipy.sparse.linalg.spilu``
-    with ``drop_tol=1e-3``, ``fill_factor=5`` (1e-2 keeps 40% of the fill but
-    needs 17 steps; 1e-4 saves 1-2 steps for 50% more fill).
+    2,000 iterations: 40 GMRES steps with it, 41 without; box pushing: 40
+    against 18), while an ILU cuts the steps to 7.  Factorising costs 20-30
+    ms there (two or three E-steps), but the factors of a policy 25
+    iterations old still give 8-14 steps, so a run refactorises only every
+    few iterations (see :data:`decpomdp.em.run.ANCHOR_EVERY`).
+    ``scipy.sparse.linalg.spilu`` with ``drop_tol=1e-3``, ``fill_factor=5``:
+    1e-2 (fill factor 3) keeps 40% of the fill but needs 14-17 steps; 1e-4
+    (10) saves 1-2 steps for 50% more fill.  All measured by
+    ``python benchmarks/gmres_steps.py [--drop-tol D --fill-factor F]``.
     """
 
     DROP_TOL = 1e-3
@@ -461,7 +458,7 @@ class SparseNetwork:
         P, PT = chain.matrices(t)
         shape = (self.S, self.JN)
         if anchor is None:
-            preconditioner = chain.coarse(P, gamma)
+            preconditioner = CoarseStates(P, gamma)
         else:
             held = self._anchor
             # Identity, not equality: the run holds the anchor object, and a
@@ -603,8 +600,8 @@ def gmres(apply, b, x0=None, tol: float = 1e-12, restart: int = 60, max_restarts
 #: GMRES tolerance of the E-step's messages: the residual's 2-norm relative to
 #: ``max(1, |b|_max)``.  The counts carry errors of about this size (relative);
 #: the likelihood is corrected to second order (see :func:`sparse_messages`).
-#: Measured on Mars rovers, 3 nodes, late in a run: 1e-12 takes 47 GMRES steps
-#: per message, 1e-10 takes 40.
+#: Measured on Mars rovers, 3 nodes, after 2,000 iterations: 1e-12 takes 47
+#: GMRES steps per message, 1e-10 takes 40 (``benchmarks/gmres_steps.py --tol``).
 MESSAGE_TOL = 1e-10
 
 

@@ -1,0 +1,144 @@
+"""GMRES steps per message on the sparse path, by preconditioner, along an EM run.
+
+The measurements behind the sparse path's solver choices
+(:mod:`decpomdp.inference.sparse`, :data:`decpomdp.em.run.ANCHOR_EVERY`):
+for the policies entering iterations ``--at`` of an EM run from a random
+start (seed 0), the operator products GMRES takes for the values message
+(``(I - gamma P) x = r``) and the occupancy message (its transpose), with
+
+* no preconditioner,
+* the coarse-state two-level preconditioner (:class:`CoarseStates`),
+* the incomplete LU of the same policy and of the policy ``--age``
+  iterations earlier (:class:`IncompleteLU`, an EM run's anchor).
+
+Also the time to factorise the ILU and its fill (entries of L and U; the
+joint chain itself has 246,240 on Mars rovers with 3 nodes); ``--drop-tol``
+and ``--fill-factor`` try other ILU settings.  ``--eig`` adds, per policy, how many eigenvalues of the joint chain exceed 0.6
+in modulus and the smallest share of the 12 leading eigenvectors' norm that
+lies in the node-constant vectors (the coarse space).  ``--accuracy`` prints
+the likelihood's error at several solve tolerances, first order
+(``s0 . beta``) against the bilinear form the E-step returns.
+
+Usage::
+
+    python benchmarks/gmres_steps.py [--model Mars.dpomdp] [--nodes 3] [--at 0 1000 2000] [--age 25] [--tol 1e-10]
+        [--drop-tol 1e-3] [--fill-factor 5] [--eig] [--accuracy]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import decpomdp as dp  # noqa: E402
+from decpomdp.em import run_em  # noqa: E402
+from decpomdp.inference import sparse  # noqa: E402
+from decpomdp.inference.messages import reward_scale  # noqa: E402
+
+PROBLEMS = Path(__file__).resolve().parent.parent.parent / "shared" / "problems"
+
+
+def steps(solver, reward, start, tol) -> tuple:
+    """Operator products of the values and the occupancy solves (residual checks included)."""
+    calls = []
+    backup, forward = solver._backup, solver._forward
+    solver._backup = lambda x: calls.append("v") or backup(x)
+    solver._forward = lambda x: calls.append("o") or forward(x)
+    solver.values(reward, tol)
+    solver.occupancy(start, tol)
+    return calls.count("v"), calls.count("o")
+
+
+def spectrum(net, t) -> tuple:
+    """(eigenvalues above 0.6 in modulus, least node-constant share of the 12 leading eigenvectors)."""
+    P = net.chain.matrices(t)[0].toarray()
+    values, vectors = np.linalg.eig(P)
+    order = np.argsort(-np.abs(values))
+    shares = []
+    for i in order[:12]:
+        v = vectors[:, i].reshape(net.S, net.JN)
+        shares.append(np.linalg.norm(v.mean(axis=1)) * np.sqrt(net.JN) / np.linalg.norm(v))
+    return int((np.abs(values) > 0.6).sum()), float(min(shares))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default="Mars.dpomdp", help="file in ../shared/problems")
+    parser.add_argument("--nodes", type=int, default=3)
+    parser.add_argument("--at", type=int, nargs="+", default=[0, 1000, 2000], help="iterations of the run")
+    parser.add_argument("--age", type=int, default=25, help="age of the older ILU anchor (iterations)")
+    parser.add_argument("--tol", type=float, default=sparse.MESSAGE_TOL)
+    parser.add_argument("--drop-tol", type=float, default=sparse.IncompleteLU.DROP_TOL, help="of the ILU")
+    parser.add_argument("--fill-factor", type=float, default=sparse.IncompleteLU.FILL_FACTOR, help="of the ILU")
+    parser.add_argument("--eig", action="store_true", help="also the chain's leading eigenvalues")
+    parser.add_argument("--accuracy", action="store_true", help="also the likelihood's error against the tolerance")
+    args = parser.parse_args(argv)
+
+    sparse.IncompleteLU.DROP_TOL, sparse.IncompleteLU.FILL_FACTOR = args.drop_tol, args.fill_factor
+    path = PROBLEMS / args.model
+    if not path.is_file():
+        print(f"error: {path} not found", file=sys.stderr)
+        return 1
+    model = dp.load(path, discount=0.9)
+    scale = reward_scale(model)
+    wanted = {i for a in args.at for i in (a, a - args.age) if i >= 0}
+    policies = {}
+    run_em(model, dp.random_policy(model, nodes=args.nodes, seed=0), max_iter=max(args.at), tol=-1,
+           callback=lambda record, policy: policies.__setitem__(record.iteration, policy)
+           if record.iteration in wanted else None)
+
+    print(f"{args.model}, {args.nodes} nodes, EM from random_policy(seed 0); GMRES to {args.tol:g}; "
+          f"operator products per message, values / occupancy; ILU drop_tol {args.drop_tol:g}, "
+          f"fill_factor {args.fill_factor:g}")
+    header = (f"{'iteration':>9s} {'none':>9s} {'coarse':>9s} {'ILU, same':>10s} "
+              f"{f'ILU, {args.age} old':>12s} {'ILU ms':>7s} {'ILU fill':>9s}"
+              + ("  eig>0.6  node-constant share" if args.eig else ""))
+    print(header)
+    print("-" * len(header))
+    for at in args.at:
+        policy = policies[at]
+        net = sparse.compile_sparse(model, policy)
+        t = net.tables(policy)
+        reward, start = net.reward_table(t, scale.rmin, scale.span), net.initial_table(t)
+        plain = net.solver(t, scale.gamma)
+        plain.preconditioner = None
+        net._anchor = None  # time a factorisation, not the run's cached one
+        began = time.perf_counter()
+        fresh = net.solver(t, scale.gamma, anchor=policy, policy=policy)  # factorises
+        factor_ms = (time.perf_counter() - began) * 1e3
+        lu = fresh.preconditioner._ilu
+        cells = [steps(plain, reward, start, args.tol), steps(net.solver(t, scale.gamma), reward, start, args.tol),
+                 steps(fresh, reward, start, args.tol)]
+        old = policies.get(at - args.age)
+        cells.append(steps(net.solver(t, scale.gamma, anchor=old), reward, start, args.tol) if old else None)
+        text = ["" if c is None else f"{c[0]} / {c[1]}" for c in cells]
+        line = (f"{at:9d} {text[0]:>9s} {text[1]:>9s} {text[2]:>10s} {text[3]:>12s} {factor_ms:7.1f} "
+                f"{lu.L.nnz + lu.U.nnz:9d}")
+        if args.eig:
+            count, share = spectrum(net, t)
+            line += f"  {count:7d}  {share:.3f}"
+        print(line, flush=True)
+
+    if args.accuracy:
+        policy = policies[args.at[0]]
+        _, _, _, _, exact = sparse.sparse_messages(model, policy, scale, tol=1e-13)
+        print(f"\nlikelihood error at iteration {args.at[0]} against a solve to 1e-13")
+        print(f"{'tol':>8s} {'s0 . beta':>11s} {'bilinear':>11s}")
+        for tol in (1e-5, 1e-8, 1e-10):
+            net, t, _, beta, likelihood = sparse.sparse_messages(model, policy, scale, tol=tol)
+            first = float(np.sum(net.initial_table(t) * beta))
+            print(f"{tol:8.0e} {abs(first - exact):11.1e} {abs(likelihood - exact):11.1e}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
