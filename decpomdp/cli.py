@@ -18,7 +18,6 @@ for another model) are one line each on stderr.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import sys
@@ -33,7 +32,9 @@ from .em import Checkpointer, Execution, Settings, load_checkpoint, read_result,
 from .em.accelerate import ACCELERATORS
 from .em.settings import ALGORITHMS
 from .files import check_writable
-from .inference import METHODS, evaluate, plan, simulate
+from .inference import METHODS, plan, simulate
+from .inference.factored import parse_clusters
+from .inference.scale import discount_of
 from .models import registry as models
 from .plot import plot_result
 
@@ -115,7 +116,17 @@ def _load_policy(args, model, verb):
 def _cmd_evaluate(args) -> int:
     m = models.get(args.model, args.discount)
     pol = _load_policy(args, m, "evaluating")
-    print(f"{evaluate(m, pol):.12g}")
+    clusters = None if args.clusters is None else parse_clusters(args.clusters)
+    how = plan(m, pol, args.method, clusters)
+    print(f"{how.engine.value(pol, discount_of(m)):.12g}")
+    if not how.exact:
+        print(f"decpomdp evaluate: note: approximate value (the {how.name} engine over {len(how.engine.clusters)} "
+              "clusters: the model is too large for the exact engines)" + ("" if args.episodes else
+              "; --episodes N adds a Monte Carlo estimate"), file=sys.stderr)
+    if args.episodes:
+        r = simulate(m, pol, episodes=args.episodes, seed=args.seed)
+        print(f"simulated {r.mean:.6g} +- {1.96 * r.stderr:.3g} (95%; {r.episodes} episodes, horizon {r.horizon}, "
+              f"seed {args.seed})")
     return 0
 
 
@@ -281,11 +292,13 @@ def _cmd_solve(args) -> int:
 
 #: ``decpomdp solve`` options that are :class:`~decpomdp.em.Settings` fields.
 SETTING_OPTIONS = ("nodes", "restarts", "seed", "max_iter", "tol", "floor", "method", "discount", "accelerate",
-                   "algorithm")
+                   "algorithm", "clusters", "episodes")
 
 
 def _solve(args, stop) -> int:
     given = {k: getattr(args, k) for k in SETTING_OPTIONS if getattr(args, k) is not None}
+    if "clusters" in given:
+        given["clusters"] = parse_clusters(given["clusters"])
     ck = None
     if args.resume:
         ck = load_checkpoint(args.resume)
@@ -294,8 +307,8 @@ def _solve(args, stop) -> int:
         if not spec:
             print("decpomdp solve: MODEL is required (the checkpoint does not name it)", file=sys.stderr)
             return EXIT_INPUT
-        clash = [f"--{k.replace('_', '-')} {v} (checkpoint: {saved[k]})" for k, v in given.items()
-                 if (list(v) if isinstance(v, tuple) else v) != saved[k]]
+        clash = [f"--{k.replace('_', '-')} {getattr(args, k)} (checkpoint: {saved[k]})" for k, v in given.items()
+                 if Settings(**{k: v}).to_dict()[k] != saved[k]]
         if clash:
             print(f"decpomdp solve: {args.resume} was made with other settings: {', '.join(clash)}", file=sys.stderr)
             return EXIT_INPUT
@@ -321,7 +334,7 @@ def _solve(args, stop) -> int:
     settings = settings.resolved(model)
     # The plan depends only on the policy's structure: any start shows it (and the
     # solve reuses it); an engine that cannot be built is refused here, before the work.
-    solve_plan = plan(model, random_policy(model, settings.nodes, seed=0), settings.method)
+    solve_plan = plan(model, random_policy(model, settings.nodes, seed=0), settings.method, settings.clusters)
     mode = _progress_mode(args)
     progress = _Progress(mode, settings.restarts, args.every, done=len(ck.finished) if ck else 0,
                          name=model.name)
@@ -369,7 +382,12 @@ def _solve(args, stop) -> int:
               + (f"; state saved to {ck_path} (continue with --resume {ck_path})" if ck_path else ""),
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    progress.say(f"best value {result.value:.10g}" + (f", policy written to {args.out}" if args.out else ""))
+    progress.say(f"best value {result.value:.10g}" + ("" if result.exact else " (approximate: the factored engine)")
+                 + (f", policy written to {args.out}" if args.out else ""))
+    if result.estimate is not None:
+        e = result.estimate
+        progress.say(f"simulated value {e.mean:.6g} +- {1.96 * e.stderr:.3g} (95% interval; {e.episodes} episodes, "
+                     f"seed {settings.seed})")
     return 0
 
 
@@ -495,10 +513,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--list", action="store_true", help="list the built-in models")
     p.set_defaults(func=_cmd_info)
 
-    p = sub.add_parser("evaluate", help="exact value of a policy")
+    p = sub.add_parser("evaluate", help="value of a policy (exact, or the factored engine's approximation where the "
+                                        "model is too large)")
     p.add_argument("model", help="built-in name or model file")
     p.add_argument("policy", help="policy JSON (decpomdp-fsc/1)")
     p.add_argument("--discount", type=float, default=None, help="override the discount")
+    p.add_argument("--method", choices=METHODS, default="auto", help="the engine (default auto: the plan's choice)")
+    p.add_argument("--clusters", default=None, metavar="SPEC",
+                   help="the factored engine's clusters: 'h1,1;h2,2;h3' (';' between clusters, ',' between state "
+                        "variables, node variables or agents), 'joint' or 'default'")
+    p.add_argument("--episodes", type=int, default=0,
+                   help="also a Monte Carlo estimate over this many episodes, printed on a second line (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo estimate (default 0)")
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("simulate", help="Monte Carlo value of a policy")
@@ -553,6 +579,13 @@ interruption:
     p.add_argument("--method", choices=METHODS, default=None,
                    help=f"the engine computing E-steps (default {default('method')}: the plan's choice, printed "
                         "before the solve)")
+    p.add_argument("--clusters", default=None, metavar="SPEC",
+                   help="the factored engine's clusters, where it is chosen: 'h1,1;h2,2;h3' (';' between "
+                        "clusters, ',' between state variables, node variables or agents), 'joint' or 'default' "
+                        "(one per state variable with the nodes of the agents acting on it)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help=f"Monte Carlo episodes estimating the best policy's value where it is approximate "
+                        f"(default {default('episodes')}; 0: none)")
     p.add_argument("--out", help="write the best policy (decpomdp-fsc/1 JSON with value, likelihood, history, "
                                  "and every restart's history under \"runs\")")
     p.add_argument("--every", type=int, default=100, help="plain progress line every K iterations (0: never; "

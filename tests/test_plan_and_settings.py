@@ -13,7 +13,7 @@ from decpomdp.inference import METHODS
 def test_an_unknown_method_is_refused_everywhere_with_the_valid_names():
     m = dp.models.dectiger()
     p = dp.random_policy(m, nodes=2, seed=0)
-    valid = "'auto', 'decomposed', 'sparse', 'dense', 'series'"
+    valid = "'auto', 'decomposed', 'factored', 'sparse', 'dense', 'series'"
     for call in (lambda: dp.evaluate(m, p, method="typo"), lambda: dp.e_step(m, p, method="typo"),
                  lambda: dp.plan(m, p, method="typo")):
         with pytest.raises(ValueError, match=f"unknown method 'typo'; valid: {valid}"):

@@ -12,9 +12,18 @@ policies can load it) with the solve's outcome added::
      "runs": [{"restart": k, "value": ..., "likelihood": ..., "iterations": ..., "stopped": ...,
                "converged": ..., "history": {"iteration": [...], "likelihood": [...],
                                              "value": [...], "seconds": [...]}}, ...],
-     "nodes": 3, "seed": 0, "interrupted": false}
+     "nodes": 3, "seed": 0, "interrupted": false,
+     "values": "exact",              # or "approximate": how "value" and "restarts" were computed
+     "engine": {"name": "dense", "exact": true},   # the engine of "value" (clusters for "factored")
+     "estimate": {"mean": ..., "stderr": ..., "interval": [lo, hi], "episodes": 20000,
+                  "horizon": 88, "seed": 0}}      # only where "values" is "approximate"
 
-``history`` is the best run's; ``runs`` has every restart's history as columns.
+``history`` is the best run's; ``runs`` has every restart's history as columns,
+each with ``"values"``: whether its history's values are exact or the factored
+engine's approximations (the engine the run used).  ``estimate`` is the Monte
+Carlo estimate of the best policy's value, with its 95% interval
+(``mean +- 1.96 stderr``); ``decpomdp simulate MODEL FILE --episodes E --seed S``
+repeats it exactly.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ import json
 import numpy as np
 
 from ..files import atomic_write, read_json
+from ..inference import plan
 
 #: The history's columns (files from before accelerated EM have the first four).
 COLUMNS = ("iteration", "likelihood", "value", "seconds", "e_steps", "m_steps", "phase")
@@ -85,8 +95,30 @@ def result_document(result, model, spec=None, settings=None) -> dict:
     if settings is not None:
         extra.update(nodes=settings.nodes if isinstance(settings.nodes, int) else list(settings.nodes),
                      seed=settings.seed)
+        for summary, run in zip(extra["runs"], result.runs):
+            used = plan(model, run.policy, settings.method, settings.clusters)
+            summary["values"] = "exact" if used.exact else "approximate"
     extra["interrupted"] = result.interrupted
+    report = plan(model, result.policy)  # the engine of the reported values (decpomdp evaluate's)
+    extra["values"] = "exact" if result.exact else "approximate"
+    extra["engine"] = engine_document(report)
+    if result.estimate is not None:
+        e = result.estimate
+        extra["estimate"] = {"mean": e.mean, "stderr": e.stderr,
+                             "interval": [e.mean - 1.96 * e.stderr, e.mean + 1.96 * e.stderr],
+                             "episodes": e.episodes, "horizon": e.horizon,
+                             "seed": settings.seed if settings is not None else None}
     return result.policy.to_dict(model.discount, **extra)
+
+
+def engine_document(p) -> dict:
+    """What a result file says of a :class:`~decpomdp.inference.Plan`: the engine, whether its
+    values are exact, and the factored engine's clusters."""
+    doc = {"name": p.name, "exact": p.exact}
+    clusters = getattr(p.engine, "clusters", None)
+    if clusters is not None:
+        doc["clusters"] = [list(c) for c in clusters]
+    return doc
 
 
 def write_result(path, result, model, spec=None, settings=None) -> None:

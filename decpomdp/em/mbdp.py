@@ -62,7 +62,7 @@ The rules, exactly:
 * **Rounds.**  Each round starts from the best controller so far, rebuilds
   its layers from the last to the first as backups of the next layer with the
   periodic controller's values (per layer, joint node and state, from iterated
-  layer backups to a relative tolerance ``EVALUATION_TOL``) at belief points
+  layer backups to ``EVALUATION_TOL`` relative to ``max|R| / (1 - g)``) at belief points
   of depths ``m + j M`` with the current controller among the heuristics, and
   closes the loop again as above.  The exact value of each controller met is
   computed and the best is returned, so rounds never lower the value.
@@ -109,7 +109,7 @@ TRAJECTORIES = 2
 HEURISTICS = ("qmdp", "mdp", "random", "policy")
 
 #: Relative tolerance of the periodic evaluation (iterated layer backups).
-EVALUATION_TOL = 1e-12
+EVALUATION_TOL = 1e-13
 
 
 @dataclass(frozen=True)
@@ -541,14 +541,18 @@ class _Periodic:
         self.layers = [_Gathered(flat, actions[m], successors[m], widths) for m in range(M)]
 
     def values(self, V0=None) -> list:
+        """Per layer, the values ``(width,) * N + (S,)``, with an error of at most
+        ``EVALUATION_TOL * max|R| / (1 - g)``: a sweep of the M layers contracts by
+        ``c = g^M``, so a change ``d`` leaves an error of at most ``d c / (1 - c)``."""
         f, M = self.flat, len(self.layers)
         span = float(np.abs(f.R).max()) / (1.0 - f.gamma) or 1.0
+        c = f.gamma ** M
         V = [np.zeros(self.layers[0].shape) for _ in range(M)] if V0 is None else [v.copy() for v in V0]
         for _ in range(100000):
             old = V[0]
             for m in reversed(range(M)):
                 V[m] = self.layers[m].values(V[(m + 1) % M])
-            if np.abs(V[0] - old).max() <= EVALUATION_TOL * span:
+            if np.abs(V[0] - old).max() * c / (1.0 - c) <= EVALUATION_TOL * span:
                 break
         return V
 

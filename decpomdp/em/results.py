@@ -164,6 +164,13 @@ class SolveResult:
         unless the solve was interrupted).
     interrupted : bool
         Stopped by Ctrl-C/SIGTERM; ``policy`` is the best so far.
+    exact : bool
+        Whether ``value`` (and every run's) is exact, or the factored
+        engine's approximation (the model is too large for the exact engines).
+    estimate : SimulationResult or None
+        Where ``value`` is approximate: the Monte Carlo estimate of the
+        policy's value (``Settings.episodes`` episodes, seeded by the solve's
+        seed; ``decpomdp simulate --episodes N --seed S`` repeats it).
     """
 
     policy: JointPolicy
@@ -172,6 +179,8 @@ class SolveResult:
     history: list
     runs: list
     interrupted: bool = False
+    exact: bool = True
+    estimate: object = None
 
     @property
     def best(self) -> RunResult:

@@ -116,7 +116,7 @@ def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, 
         policy = state.policy if state.policy is not None else state.best_policy
     if policy is None:
         raise ValueError("run_em needs a starting policy or a state to continue")
-    engine = plan(model, policy, settings.method).engine
+    engine = plan(model, policy, settings.method, settings.clusters).engine
     scale = reward_scale(model, discount)
     if state is not None:
         history = list(state.records)

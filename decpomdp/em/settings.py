@@ -65,6 +65,38 @@ def check_nodes(nodes):
     return _int("nodes", nodes, 1)
 
 
+def check_cluster_names(clusters):
+    """The factored engine's clusters as ``None``, ``"joint"`` or a tuple of tuples of names
+    (their names are checked against a model when the engine is planned).
+
+    Examples
+    --------
+    >>> check_cluster_names([["h1", "1"], ["h2"]])
+    (('h1', '1'), ('h2',))
+    >>> check_cluster_names([["h1"], []])
+    Traceback (most recent call last):
+    ...
+    decpomdp.em.settings.SettingsError: clusters: cluster 2 is empty
+    """
+    if clusters is None or clusters == "joint":
+        return clusters
+    if isinstance(clusters, str) or not isinstance(clusters, (list, tuple)):
+        raise SettingsError(f"clusters must be None, 'joint' or a list of lists of names, got {clusters!r}")
+    out = []
+    for k, cluster in enumerate(clusters, start=1):
+        if isinstance(cluster, str) or not isinstance(cluster, (list, tuple)):
+            raise SettingsError(f"clusters: cluster {k} must be a list of names, got {cluster!r}")
+        if not cluster:
+            raise SettingsError(f"clusters: cluster {k} is empty")
+        bad = [n for n in cluster if not isinstance(n, str)]
+        if bad:
+            raise SettingsError(f"clusters: cluster {k} holds {bad[0]!r}, not a name")
+        out.append(tuple(cluster))
+    if not out:
+        raise SettingsError("clusters: an empty list (None gives the default clusters)")
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class Settings:
     """What determines a solve's result (checked when built; a checkpoint stores them).
@@ -100,6 +132,16 @@ class Settings:
         ``"squarem"`` (10-30 times fewer E-steps to the same likelihood on
         the benchmarks, ``benchmarks/results/convergence.md``) or ``"none"``,
         the paper's plain EM.
+    clusters : None, "joint" or tuple of tuple of str
+        The factored engine's clusters where the plan takes it (models too
+        large for the exact engines, or ``method="factored"``): ``None`` for
+        one per state variable with the nodes of the agents acting on it
+        (:func:`decpomdp.inference.factored.check_clusters`; names are checked
+        against the model when the engine is planned).
+    episodes : int
+        Monte Carlo episodes that estimate the best policy's value, >= 0,
+        where the reported value is an approximation (the factored engine's);
+        0: none.  Exact values are never simulated.
 
     Examples
     --------
@@ -123,9 +165,13 @@ class Settings:
     discount: object = None
     accelerate: str = "squarem"
     algorithm: str = "em"
+    clusters: object = None
+    episodes: int = 20000
 
     def __post_init__(self):
         set_ = object.__setattr__
+        set_(self, "clusters", check_cluster_names(self.clusters))
+        set_(self, "episodes", _int("episodes", self.episodes, 0))
         set_(self, "nodes", check_nodes(self.nodes))
         set_(self, "restarts", _int("restarts", self.restarts, 1))
         if self.seed is not None:
@@ -173,6 +219,8 @@ class Settings:
     def to_dict(self) -> dict:
         doc = dataclasses.asdict(self)
         doc["nodes"] = self.nodes if isinstance(self.nodes, int) else list(self.nodes)
+        if isinstance(self.clusters, tuple):
+            doc["clusters"] = [list(c) for c in self.clusters]
         return doc
 
     @classmethod
@@ -183,8 +231,9 @@ class Settings:
         unknown = sorted(set(doc) - set(cls.fields()))
         if unknown:
             raise SettingsError(f"unknown settings {unknown}; known: {list(cls.fields())}")
-        # Files written before accelerated EM existed ran plain EM alone.
-        return cls(**{"accelerate": "none", "algorithm": "em", **doc})
+        # Files written before accelerated EM existed ran plain EM alone (and
+        # before the factored engine, no value was simulated).
+        return cls(**{"accelerate": "none", "algorithm": "em", "episodes": 0, **doc})
 
     def differences(self, other: "Settings") -> list:
         """``[(name, mine, other's)]`` for every setting that differs."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 
+from ..inference import plan, simulate
 from .checkpoint import Checkpoint, Checkpointer, load_checkpoint
 from .parallel import run_restarts
 from .restarts import run_restart
@@ -62,7 +63,9 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     Returns
     -------
     SolveResult
-        Ctrl-C (or SIGTERM turned into KeyboardInterrupt) returns the best so
+        Where the reported values are approximations (the factored engine:
+        ``result.exact`` is False), ``result.estimate`` is the Monte Carlo
+        estimate of the best policy's value (``Settings.episodes``).  Ctrl-C (or SIGTERM turned into KeyboardInterrupt) returns the best so
         far with ``interrupted == True``; it is re-raised only if no policy
         had been evaluated yet.
 
@@ -156,7 +159,15 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     best = max(ordered, key=lambda r: r.value)
     if not interrupted:
         save()
-    return SolveResult(best.policy, best.value, best.likelihood, best.history, ordered, interrupted)
+    exact, estimate = True, None
+    if settings.episodes > 0 or not interrupted:
+        exact = plan(model, best.policy).exact  # the engine of the reported values
+        if not exact and settings.episodes > 0 and not interrupted:
+            try:
+                estimate = simulate(model, best.policy, episodes=settings.episodes, seed=settings.seed)
+            except KeyboardInterrupt:  # the policy and its value stand; only the estimate is missing
+                interrupted = True
+    return SolveResult(best.policy, best.value, best.likelihood, best.history, ordered, interrupted, exact, estimate)
 
 
 def resume(model, checkpoint, callback=None, *, workers: int = 1, scheduler=None, save_to=None,

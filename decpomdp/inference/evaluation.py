@@ -65,8 +65,10 @@ def value_function(model, policy, discount=None, method: str = "auto") -> ValueF
     return ValueFunction(table, net.state_inds, value)
 
 
-def evaluate(model, policy, discount=None, method: str = "auto") -> float:
-    """Exact expected discounted reward ``V(b0)`` of a joint policy.
+def evaluate(model, policy, discount=None, method: str = "auto", clusters=None) -> float:
+    """Expected discounted reward ``V(b0)`` of a joint policy: exact, except where the plan
+    takes the factored engine (models whose exact joint is too large; ``plan(...).exact``
+    says which), whose value is an approximation (estimate it with :func:`simulate`).
 
     Parameters
     ----------
@@ -76,7 +78,10 @@ def evaluate(model, policy, discount=None, method: str = "auto") -> float:
         Overrides the model's discount.
     method : str
         ``"auto"`` (the plan's choice, see :func:`decpomdp.inference.plan`) or
-        an engine name: ``"sparse"``, ``"decomposed"``, ``"dense"``, ``"series"``.
+        an engine name: ``"sparse"``, ``"decomposed"``, ``"dense"``, ``"series"``,
+        ``"factored"``.
+    clusters : optional
+        The factored engine's clusters (see :func:`decpomdp.inference.plan`).
 
     Examples
     --------
@@ -88,7 +93,7 @@ def evaluate(model, policy, discount=None, method: str = "auto") -> float:
     >>> dp.evaluate(m, listen, method="typo")
     Traceback (most recent call last):
     ...
-    decpomdp.inference.engines.base.EngineError: unknown method 'typo'; valid: 'auto', 'decomposed', 'sparse', 'dense', 'series'
+    decpomdp.inference.engines.base.EngineError: unknown method 'typo'; valid: 'auto', 'decomposed', 'factored', 'sparse', 'dense', 'series'
     """
     gamma = discount_of(model, discount)
-    return plan(model, policy, method).engine.value(policy, gamma)
+    return plan(model, policy, method, clusters).engine.value(policy, gamma)

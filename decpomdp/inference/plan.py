@@ -4,8 +4,9 @@
 the policy's structure, ready to run), why it was chosen, the sizes that
 decided it, and the engines passed over with their reasons.  ``method``
 names an engine from :data:`METHODS`; ``"auto"`` tries them in the order
-``decomposed``, ``sparse``, ``dense``, ``series`` and takes the first that
-applies and is preferred.  Forcing an engine that cannot compute the
+``decomposed``, ``factored``, ``sparse``, ``dense``, ``series`` and takes the
+first that applies and is preferred (``factored``, the only approximate
+one, is preferred only where the exact joint exceeds its bound).  Forcing an engine that cannot compute the
 (model, policy) raises :class:`EngineError` saying why.
 
 Examples
@@ -24,11 +25,12 @@ from dataclasses import dataclass, field
 
 from ..files import ResourceError
 from ..models.cache import per_model
-from .engines import ENGINES, DecomposedEngine, EngineError, joint_sizes
+from .engines import ENGINES, DecomposedEngine, EngineError, FactoredEngine, joint_sizes
+from .factored import check_clusters
 from .locality import components
 
 #: The automatic choice's order.
-AUTO_ORDER = ("decomposed", "sparse", "dense", "series")
+AUTO_ORDER = ("decomposed", "factored", "sparse", "dense", "series")
 #: Valid ``method`` names.
 METHODS = ("auto",) + AUTO_ORDER
 
@@ -41,7 +43,7 @@ def check_method(method: str) -> str:
     >>> check_method("typo")
     Traceback (most recent call last):
     ...
-    decpomdp.inference.engines.base.EngineError: unknown method 'typo'; valid: 'auto', 'decomposed', 'sparse', 'dense', 'series'
+    decpomdp.inference.engines.base.EngineError: unknown method 'typo'; valid: 'auto', 'decomposed', 'factored', 'sparse', 'dense', 'series'
     """
     if method not in METHODS:
         raise EngineError(f"unknown method {method!r}; valid: {', '.join(repr(m) for m in METHODS)}")
@@ -100,6 +102,11 @@ class Plan:
         return self.engine.name
 
     @property
+    def exact(self) -> bool:
+        """Whether the engine's values are exact (False for the factored engine's approximations)."""
+        return self.engine.exact and all(g.plan.exact for g in self.groups)
+
+    @property
     def interface(self) -> int:
         """Joint (state, joint node) entries of the whole model."""
         return self.joint_states * self.joint_nodes
@@ -111,6 +118,9 @@ class Plan:
         extra = "".join(f"; {k} {v:,}" for k, v in self.sizes.items() if k != "interface")
         out.append(f"  {self.model_name}: {self.joint_states:,} joint states x {self.joint_nodes:,} joint nodes = "
                    f"{self.interface:,} interface entries{extra}")
+        out += self.engine.describe()
+        if not self.exact:
+            out.append("  values are approximate (estimate them with decpomdp simulate)")
         if self.groups:
             big = max(self.groups, key=lambda g: (g.plan.interface, g.plan.joint_states)).plan
             out.append(f"  largest group: {big.joint_states:,} joint states x {big.joint_nodes:,} joint nodes "
@@ -137,8 +147,10 @@ class Plan:
         return "\n".join(self.lines())
 
 
-def _build(name, model, policy, group_choice):
+def _build(name, model, policy, group_choice, clusters=None):
     cls = ENGINES[name]
+    if cls is FactoredEngine:
+        return cls(model, policy, clusters), ()
     if cls is DecomposedEngine:
         groups = components(model, policy)
         plans = [_plan(c.model, c.policy(policy), group_choice) for c in groups]
@@ -149,8 +161,8 @@ def _build(name, model, policy, group_choice):
     return cls(model, policy), ()
 
 
-@per_model(key=lambda policy, method: (policy.structure, method))
-def _plan(model, policy, method) -> Plan:
+@per_model(key=lambda policy, method, clusters=None: (policy.structure, method, clusters))
+def _plan(model, policy, method, clusters=None) -> Plan:
     policy.bind(model)  # a policy that does not fit the model fails here, with a PolicyError
     states, nodes = joint_sizes(model, policy)
     if method in ("auto", "local"):
@@ -161,25 +173,35 @@ def _plan(model, policy, method) -> Plan:
             verdict = ENGINES[name].assess(model, policy)
             if verdict.applies and verdict.preferred:
                 try:
-                    engine, groups = _build(name, model, policy, "local")
+                    engine, groups = _build(name, model, policy, "local", clusters)
                 except (ResourceError, EngineError) as exc:  # it would not fit: the next engine
                     passed.append((name, str(exc)))
                     continue
                 return Plan(engine, "auto", verdict.reason, model.name, states, nodes, groups, tuple(passed),
                             engine.sizes())
-            passed.append((name, verdict.reason))
+            if name != "factored":  # the approximate engine is a candidate only past the exact bound
+                passed.append((name, verdict.reason))
         raise EngineError(f"no engine applies to model {model.name}: " + "; ".join(f"{n}: {w}" for n, w in passed))
     verdict = ENGINES[method].assess(model, policy)
     if not verdict.applies:
         raise EngineError(f"engine {method!r} does not apply to model {model.name} with this policy: {verdict.reason}")
     try:
-        engine, groups = _build(method, model, policy, "local")
+        engine, groups = _build(method, model, policy, "local", clusters)
     except ResourceError as exc:
         raise EngineError(f"engine {method!r} does not apply to model {model.name} with this policy: {exc}") from None
     return Plan(engine, method, verdict.reason, model.name, states, nodes, groups, (), engine.sizes())
 
 
-def plan(model, policy, method: str = "auto") -> Plan:
+def _hashable(clusters):
+    if clusters is None or isinstance(clusters, str):
+        return clusters
+    try:
+        return tuple(tuple(c) if not isinstance(c, str) else c for c in clusters)
+    except TypeError:
+        return clusters
+
+
+def plan(model, policy, method: str = "auto", clusters=None) -> Plan:
     """How ``model`` with ``policy``'s structure is computed (decided once per structure and method).
 
     Parameters
@@ -190,6 +212,10 @@ def plan(model, policy, method: str = "auto") -> Plan:
         table shapes gets the same plan.
     method : str
         ``"auto"`` or an engine name from :data:`METHODS`.
+    clusters : sequence of sequence of str, "joint" or None
+        The factored engine's clusters, where it is chosen
+        (:func:`~decpomdp.inference.factored.check_clusters`); default one per
+        state variable with the nodes of the agents acting on it.
 
     Raises
     ------
@@ -206,4 +232,6 @@ def plan(model, policy, method: str = "auto") -> Plan:
     ('series', 8)
     """
     check_method(method)
-    return _plan(model, policy, method)
+    if clusters is not None:  # wrong names fail here, whichever engine is chosen
+        check_clusters(model, policy, clusters)
+    return _plan(model, policy, method, _hashable(clusters))

@@ -78,6 +78,9 @@ class Engine:
 
     name: ClassVar[str] = ""
     summary: ClassVar[str] = ""
+    #: Whether :meth:`value` and the E-step's likelihood are exact (to the
+    #: linear-solve layer's accuracy) or approximations.
+    exact: ClassVar[bool] = True
 
     def __init__(self, model, policy):
         self.model = model
@@ -114,6 +117,10 @@ class Engine:
     def sizes(self) -> dict:
         """Engine-specific sizes for the plan's report (nonzeros, blocks, ...)."""
         return {}
+
+    def describe(self) -> list:
+        """Extra lines for the plan's report (the factored engine's clusters, ...)."""
+        return []
 
 
 def register(cls):

@@ -1,0 +1,136 @@
+"""The approximate engine for factored models too large to enumerate (:mod:`decpomdp.inference.factored`).
+
+Its values and likelihoods are approximations (:attr:`Engine.exact` is
+False): Boyen-Koller forward messages over clusters of state variables and
+controller nodes, backward messages as sums of local terms.  With one
+cluster holding every variable (``clusters="joint"``) it is exact, and slower
+than the exact engines.  The automatic choice takes it when the exact
+joint would exceed :data:`EXACT_LIMIT` interface entries and the model
+splits into several clusters; ``method="factored"`` forces it on any model,
+to compare.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ...files import check_memory
+from ...models.cache import per_model
+from ..factored import FORWARD_TOL, FactoredNetwork, check_clusters, default_clusters
+from ..scale import reward_scale
+from .base import Assessment, Engine, EStep, agent_counts, joint_sizes, register
+
+#: The exact engines' bound: from this many interface entries (joint states x
+#: joint nodes: 512 KiB per message, and the exact engines hold tens of
+#: messages and a kernel or matrix many times larger) the automatic choice
+#: takes the factored engine for models that split into clusters.
+EXACT_LIMIT = 2 ** 16
+
+
+@per_model(key=lambda policy, clusters: (policy.structure, clusters))
+def factored_network(model, policy, clusters) -> FactoredNetwork:
+    """The :class:`~decpomdp.inference.factored.FactoredNetwork` for a structure and clusters (built once)."""
+    return FactoredNetwork(model, policy, clusters)
+
+
+def forward_steps(gamma: float) -> int:
+    """The most forward steps the factored series takes at discount ``gamma`` (its tail rule).
+
+    Examples
+    --------
+    >>> forward_steps(0.9)
+    241
+    """
+    return int(math.ceil(math.log(FORWARD_TOL) / math.log(gamma))) + 1
+
+
+def _entries(sizes) -> str:
+    return f"{sizes:,} entr{'y' if sizes == 1 else 'ies'}"
+
+
+@register
+class FactoredEngine(Engine):
+    """Factored (Boyen-Koller) messages over clusters; approximate values and E-steps.
+
+    Parameters
+    ----------
+    model : DecPOMDP
+    policy : JointPolicy
+    clusters : sequence of sequence of str, "joint" or None
+        See :func:`~decpomdp.inference.factored.check_clusters`; default one
+        cluster per state variable with the nodes of the agents acting on it.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> from decpomdp.inference.scale import reward_scale
+    >>> m = dp.models.firefighting(2); pol = dp.random_policy(m, 2, seed=0)
+    >>> exact = FactoredEngine(m, pol, clusters="joint")
+    >>> abs(exact.value(pol, 0.9) - dp.evaluate(m, pol)) < 1e-9
+    True
+    >>> approx = FactoredEngine(m, pol)
+    >>> approx.clusters
+    (('h1', 'n_1'), ('h2', 'n_2'), ('h3',))
+    >>> abs(approx.value(pol, 0.9) - dp.evaluate(m, pol)) < 0.05 * abs(dp.evaluate(m, pol))
+    True
+    """
+
+    name = "factored"
+    summary = "Boyen-Koller messages over clusters of state variables and nodes (approximate)"
+    exact = False
+
+    def __init__(self, model, policy, clusters=None):
+        super().__init__(model, policy)
+        self.clusters = check_clusters(model, policy, clusters)
+        sizes = {v.name: v.size for v in model.states}
+        for i, (c, a) in enumerate(zip(policy.controllers, model.agents)):
+            sizes.update({v.name: v.size for v in c.bind(i, a)[0]})
+        biggest = max(self.clusters, key=lambda c: math.prod(sizes[v] for v in c))
+        check_memory(8 * 8 * math.prod(sizes[v] for v in biggest),
+                     f"the factored engine's cluster {{{', '.join(biggest)}}} "
+                     f"({_entries(math.prod(sizes[v] for v in biggest))})",
+                     "split it into smaller clusters (--clusters)")
+        self.network = factored_network(model, policy, self.clusters)
+        net = self.network
+        # The forward series keeps every step's marginals for the adjoints: at most
+        # the steps its tail rule allows at the model's discount (a fixed point ends it sooner).
+        steps = forward_steps(model.discount if 0.0 < model.discount < 1.0 else 0.99)
+        check_memory(8 * net.working_entries(steps),
+                     f"the factored engine for model {model.name} ({len(self.clusters)} clusters, largest "
+                     f"{_entries(max(net.cluster_sizes))}; reward scopes up to "
+                     f"{_entries(max(net.scope_sizes(), default=1))}; up to {steps:,} forward steps kept)",
+                     "use smaller clusters (--clusters) or fewer controller nodes")
+
+    @classmethod
+    def assess(cls, model, policy) -> Assessment:
+        states, nodes = joint_sizes(model, policy)
+        size = states * nodes
+        n = len(default_clusters(model, policy))
+        if n < 2:
+            return Assessment(True, False, "the model does not split into clusters (one state variable)")
+        if size <= EXACT_LIMIT:
+            return Assessment(True, False, f"{size:,} interface entries <= {EXACT_LIMIT:,}: exact engines fit")
+        return Assessment(True, True, f"{size:,} interface entries > {EXACT_LIMIT:,} (the exact engines' bound): "
+                                      f"approximate messages over {n} clusters")
+
+    def e_step(self, policy, scale, state=None) -> EStep:
+        net = self.network
+        likelihood, prior, step = net.counts(net.tables(policy), scale.span, scale.gamma)
+        counts = agent_counts(self.model, net.prior_owners + net.step_owners, prior + step)
+        return EStep(counts, likelihood, scale.value(likelihood), None)
+
+    def value(self, policy, gamma: float) -> float:
+        """The approximate ``V(b0)``: Theorem 1's value of the forward likelihood at ``gamma``."""
+        scale = reward_scale(self.model, gamma)
+        return scale.value(self.network.likelihood(self.network.tables(policy), scale.span, gamma))
+
+    def sizes(self) -> dict:
+        net = self.network
+        return {"clusters": len(self.clusters), "largest cluster": max(net.cluster_sizes),
+                "largest reward scope": max(net.scope_sizes(), default=1)}
+
+    def describe(self, limit: int = 8) -> list:
+        """Lines naming the clusters (the first ``limit``, then how many more)."""
+        shown = " ".join("{" + ",".join(c) + "}" for c in self.clusters[:limit])
+        more = len(self.clusters) - limit
+        return [f"  clusters: {shown}" + (f" ... and {more} more" if more > 0 else "")]
