@@ -99,7 +99,7 @@ class RunState:
 
     @property
     def best(self) -> Record:
-        """The record of :attr:`best_policy`."""
+        """The record of ``best_policy``."""
         return self.history[self.best_index]
 
     @property

@@ -106,8 +106,8 @@ class DpomdpParseError(ValueError):
     """A ``.dpomdp`` file is malformed.
 
     The message reads ``FILE:LINE: what is wrong / what was expected``;
-    the parts are also available as :attr:`path`, :attr:`line` (``None``
-    when no single line is to blame) and :attr:`reason`.
+    the parts are also available as ``path``, ``line`` (``None``
+    when no single line is to blame) and ``reason``.
 
     Examples
     --------
