@@ -121,7 +121,7 @@ def _cmd_evaluate(args) -> int:
     print(f"{how.engine.value(pol, discount_of(m)):.12g}")
     if not how.exact:
         print(f"decpomdp evaluate: note: approximate value (the {how.name} engine over {len(how.engine.clusters)} "
-              "clusters: the model is too large for the exact engines)" + ("" if args.episodes else
+              f"clusters; {how.reason})" + ("" if args.episodes else
               "; --episodes N adds a Monte Carlo estimate"), file=sys.stderr)
     if args.episodes:
         r = simulate(m, pol, episodes=args.episodes, seed=args.seed)

@@ -79,22 +79,23 @@ def agent_nodes(model, policy) -> list:
     return [[v.name for v in c.bind(i, a)[0]] for i, (c, a) in enumerate(zip(policy.controllers, model.agents))]
 
 
-def _acted_on(model, agent) -> list:
-    """Indices of the state variables whose transitions ``agent``'s action enters, else those its
-    observation depends on (in the model's state order)."""
+def _candidates(model, agent) -> list:
+    """Indices of the state variables an agent's nodes may join (in the model's state order): those
+    whose transitions its action enters and its observation depends on, else those its action
+    enters, else those its observation depends on."""
     index = {v.name: k for k, v in enumerate(model.states)}
-    acted = sorted({index[base_name(c)] for f in model.transitions if agent.action.name in f.inds
-                    for c in f.children if base_name(c) in index})
-    if acted:
-        return acted
-    return sorted({index[base_name(i)] for f in model.observations if agent.observation.next in f.children
-                   for i in f.inds if base_name(i) in index})
+    acted = {index[base_name(c)] for f in model.transitions if agent.action.name in f.inds
+             for c in f.children if base_name(c) in index}
+    observed = {index[base_name(i)] for f in model.observations if agent.observation.next in f.children
+                for i in f.inds if base_name(i) in index}
+    return sorted((acted & observed) or acted or observed)
 
 
 def default_clusters(model, policy) -> tuple:
-    """One cluster per state variable; each agent's node variables join the cluster of the
-    first state variable its action acts on (else the first its observation depends on,
-    else a cluster of their own).
+    """One cluster per state variable; each agent's node variables join the cluster of a state
+    variable its action acts on and its observation depends on (else one its action acts on,
+    else one it observes, else a cluster of their own): of those, the one with the fewest
+    agents so far, so that neighbours acting on each other's variables spread out.
 
     Examples
     --------
@@ -102,12 +103,18 @@ def default_clusters(model, policy) -> tuple:
     >>> m = dp.models.firefighting(2)
     >>> default_clusters(m, dp.random_policy(m, 2, seed=0))
     (('h1', 'n_1'), ('h2', 'n_2'), ('h3',))
+    >>> t = dp.models.get("recycling-team:3")
+    >>> default_clusters(t, dp.random_policy(t, 2, seed=0))
+    (('b1', 'n_1'), ('b2', 'n_2'), ('b3', 'n_3'))
     """
     clusters = [[v.name] for v in model.states]
+    joined = [0] * len(clusters)
     for agent, nodes in zip(model.agents, agent_nodes(model, policy)):
-        acted = _acted_on(model, agent)
-        if acted:
-            clusters[acted[0]].extend(nodes)
+        candidates = _candidates(model, agent)
+        if candidates:
+            k = min(candidates, key=lambda c: (joined[c], c))
+            clusters[k].extend(nodes)
+            joined[k] += 1
         elif nodes:
             clusters.append(list(nodes))
     return tuple(tuple(c) for c in clusters)

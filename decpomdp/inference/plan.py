@@ -120,7 +120,8 @@ class Plan:
                    f"{self.interface:,} interface entries{extra}")
         out += self.engine.describe()
         if not self.exact:
-            out.append("  values are approximate (estimate them with decpomdp simulate)")
+            out.append("  its values are approximate (a solve reports decpomdp evaluate's value, with a Monte Carlo "
+                       "estimate where that is approximate too)")
         if self.groups:
             big = max(self.groups, key=lambda g: (g.plan.interface, g.plan.joint_states)).plan
             out.append(f"  largest group: {big.joint_states:,} joint states x {big.joint_nodes:,} joint nodes "

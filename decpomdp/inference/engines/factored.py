@@ -41,7 +41,7 @@ def forward_steps(gamma: float) -> int:
     >>> forward_steps(0.9)
     241
     """
-    return int(math.ceil(math.log(FORWARD_TOL) / math.log(gamma))) + 1
+    return int(math.ceil(math.log(FORWARD_TOL) / math.log(gamma)))
 
 
 def _entries(sizes) -> str:
