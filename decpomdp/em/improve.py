@@ -12,7 +12,7 @@ kept only if the exact value ``V(b0)`` rises, so a sweep never lowers it.
 
 * :func:`round_policy`: every distribution to its most likely entry;
 * :func:`polish`: the better of a policy and its rounding, then sweeps;
-* :func:`sweep`: rounds of greedy updates over every agent's nodes until none helps.
+* :meth:`Improver.sweep`: rounds of greedy updates over every agent's nodes until none helps.
 
 They apply to Moore FSC controllers (:class:`~decpomdp.controllers.FSC`,
 periodic ones included, whose layers ``allowed`` keeps); other controller
