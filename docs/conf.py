@@ -64,7 +64,7 @@ sphinx_gallery_conf = {
     "filename_pattern": r"/plot_",
     "within_subsection_order": "FileNameSortKey",
     # pyplot figures, and the library's own off-screen (Agg) figures held in variables
-    "image_scrapers": ("matplotlib", "dp_docs.library_figures"),
+    "image_scrapers": ("dp_docs.library_figures", "matplotlib"),
     "abort_on_example_error": True,
     "remove_config_comments": True,
     "min_reported_time": 0,

@@ -5,7 +5,9 @@
   off-screen Agg canvas, never through pyplot, so the default matplotlib
   scraper does not see them.  Every such figure held in an example's
   variables (or in a list, tuple or dict there) after a code block is
-  written once, in the order they appear.
+  written once, in the order they appear.  It runs before sphinx-gallery's
+  matplotlib scraper, so that pyplot's figures are told apart (they have a
+  figure manager until that scraper closes them).
 * A ``missing-reference`` handler resolving the many names of one object:
   ``decpomdp.Factor`` is ``decpomdp.dbn.Factor`` is
   ``decpomdp.dbn.factors.Factor``.  A reference (or a signature's type hint)
@@ -49,9 +51,11 @@ def library_figures(block, block_vars, gallery_conf, **kwargs):
         if name.startswith("__"):
             continue
         for fig in _figures_in(value):
-            if fig.canvas.manager is not None or any(fig is s for s in seen):
-                continue  # a pyplot figure (the matplotlib scraper's), or written already
+            if any(fig is s for s in seen):
+                continue  # written already
             seen.append(fig)
+            if fig.canvas.manager is not None:
+                continue  # a pyplot figure: the matplotlib scraper's, which runs next
             path = next(block_vars["image_path_iterator"])
             fig.savefig(path, dpi=fig.dpi)
             names.append(path)
