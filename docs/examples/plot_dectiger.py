@@ -4,8 +4,8 @@ Solve Dec-Tiger and draw the controllers
 
 The two-agent tiger problem (Nair et al. 2003): a tiger behind one of two
 doors, treasure behind the other; each agent hears the tiger, noisily, and
-both must open the same door.  EM plans two-node stochastic controllers from
-a few random starts; the best restart's policy is drawn, one panel per agent.
+both must open the same door.  EM plans four-node stochastic controllers from
+ten random starts; the best restart's policy is drawn, one panel per agent.
 """
 
 # %%
@@ -24,10 +24,10 @@ dbn = draw_dbn(model, size=(700, 420))
 # %%
 # EM with random restarts
 # -----------------------
-# Few restarts and iterations so the page builds in seconds; the paper's
-# experiment uses 10 restarts run to convergence.  Most starts end in the
-# "always listen" optimum at -20: restarts matter here.
-result = dp.solve(model, nodes=2, restarts=4, seed=0, max_iter=300)
+# At most 1000 iterations per restart so the page builds in seconds (the
+# paper's experiment runs to convergence).  Most starts end in the "always
+# listen" optimum at -20; one of these ten escapes it: restarts matter here.
+result = dp.solve(model, nodes=4, restarts=10, seed=0, max_iter=1000)
 print(f"best value {result.value:.3f} after {len(result.history)} iterations of the best restart")
 print("values of the restarts:", [round(run.value, 3) for run in result.runs])
 
@@ -41,4 +41,5 @@ print(f"exact {dp.evaluate(model, result.policy):.3f}, simulated {sim.mean:.3f} 
 # ---------------
 # Each node shows its start probability and action distribution; each arrow
 # ``n -> n'`` an observation and ``P(n' | n, o)``, wider the likelier.
-controllers = draw_policy(result.policy, model=model, size=(900, 450))
+controllers = draw_policy(result.policy, model=model, size=(1000, 500))
+# sphinx_gallery_thumbnail_number = 2
