@@ -302,3 +302,13 @@ def test_meeting_grid_general_n(n):
 def test_meeting_grid_rejects_small_n():
     with pytest.raises(ValueError, match="at least 2, got 1"):
         dp.models.meeting_grid(1)
+
+
+def test_arguments_in_the_wrong_order_get_a_model_error_naming_them():
+    from decpomdp.dbn import Factor, Variable
+    agent = dp.Agent("0", Variable("a0", ["x", "y"]), Variable("o0", ["c", "d"]))
+    s = Variable("s", ["l", "r"])
+    with pytest.raises(dp.ModelError, match=r"agents\[0\] is a Variable, not an Agent"):
+        dp.DecPOMDP([s], [agent], [], [], [], [], 0.9)
+    with pytest.raises(dp.ModelError, match=r"transitions\[0\] is a ndarray, not a Factor"):
+        dp.DecPOMDP([agent], [s], [Factor([0.5, 0.5], ["s"], children=["s"])], [np.eye(2)], [], [], 0.9)

@@ -115,6 +115,17 @@ class DecPOMDP:
             raise ModelError(f"model {self.name}: no agents")
         if not self.states:
             raise ModelError(f"model {self.name}: no state variables")
+        # Arguments in the wrong order would otherwise fail later with an AttributeError.
+        for role, items, kind in (("agents", self.agents, Agent), ("states", self.states, Variable)):
+            for k, item in enumerate(items):
+                if not isinstance(item, kind):
+                    raise ModelError(f"model {self.name}: {role}[{k}] is a {type(item).__name__}, not "
+                                     f"{'an' if kind is Agent else 'a'} {kind.__name__} (DecPOMDP(agents, states, initial, transitions, "
+                                     "observations, rewards, discount))")
+        for role in ("initial", "transitions", "observations", "rewards"):
+            for k, item in enumerate(getattr(self, role)):
+                if not isinstance(item, Factor):
+                    raise ModelError(f"model {self.name}: {role}[{k}] is a {type(item).__name__}, not a Factor")
         if not 0.0 < self.discount <= 1.0:
             raise ModelError(f"model {self.name}: discount must be in (0, 1], got {self.discount}")
         names = [v.name for v in self.variables_list()]
