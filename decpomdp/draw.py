@@ -208,9 +208,51 @@ def _labels(model, agent: int, kind: str, size: int) -> list:
 
 def _node_text(c, n: int, actions, threshold: float) -> list:
     lines = [f"start {c.nu[n]:.2g}"] if c.nu[n] >= threshold else []
+    if _is_mealy(c):  # the node's own action is the first one (z = start); the others sit on the edges
+        row = c.pi[n, c.start]
+        order = np.argsort(-row, kind="stable")
+        lines += [f"first {actions[a]} {row[a]:.2g}" for a in order if row[a] >= threshold]
+        return lines
     order = np.argsort(-c.pi[n], kind="stable")
     lines += [f"{actions[a]} {c.pi[n, a]:.2g}" for a in order if c.pi[n, a] >= threshold]
     return lines
+
+
+def _is_mealy(c) -> bool:
+    from .controllers import Mealy
+    return isinstance(c, Mealy)
+
+
+def _check_drawable(c, i: int):
+    from .controllers import FSC
+    if not isinstance(c, FSC) and not _is_mealy(c):
+        raise TypeError(f"agent {i + 1}: cannot draw a {type(c).__name__} controller (only Moore FSC and Mealy)")
+
+
+def _n_actions(c) -> int:
+    return c.pi.shape[-1]
+
+
+def _edges(c, observations, actions, threshold: float):
+    """``(n, n', row, p, label)`` per drawn edge: a Moore FSC's ``lam[n][o][n']``; a Mealy
+    controller's ``lam[n][z][n']`` (row ``z``: an observation or the start) with the action it
+    takes on that row, ``o / a p``."""
+    rows = c.lam.shape[1]
+    for n in range(c.size):
+        for z in range(rows):
+            for m in range(c.size):
+                p = float(c.lam[n, z, m])
+                if p < threshold:
+                    continue
+                if _is_mealy(c):
+                    name = "start" if z == c.start else observations[z]
+                    row = c.pi[n, z]
+                    acts = ",".join(f"{actions[a]}" + ("" if row[a] > 1 - 1e-12 else f" {row[a]:.2g}")
+                                    for a in np.argsort(-row, kind="stable") if row[a] >= threshold)
+                    label = f"{name} / {acts}; {p:.2g}"
+                else:
+                    label = f"{observations[z]} {p:.2g}"
+                yield n, m, z, p, label
 
 
 def policy_dot(policy, model=None, threshold: float = DEFAULT_THRESHOLD) -> str:
@@ -220,7 +262,9 @@ def policy_dot(policy, model=None, threshold: float = DEFAULT_THRESHOLD) -> str:
     Parameters
     ----------
     policy : JointPolicy
-        FSC controllers.
+        Moore FSC or Mealy controllers (a Mealy edge ``n -> n'`` on ``o`` is
+        labelled ``o / action``: the action taken with that move; its nodes
+        show their first action).
     model : DecPOMDP, optional
         For action and observation names (else ``a0``, ``o0``...).
     threshold : float
@@ -237,8 +281,9 @@ def policy_dot(policy, model=None, threshold: float = DEFAULT_THRESHOLD) -> str:
     """
     lines = ["digraph policy {", "  node [shape=circle];"]
     for i, c in enumerate(policy.controllers):
-        actions = _labels(model, i, "action", c.pi.shape[1])
-        observations = _labels(model, i, "observation", c.lam.shape[1])
+        _check_drawable(c, i)
+        actions = _labels(model, i, "action", _n_actions(c))
+        observations = _labels(model, i, "observation", c.observations if _is_mealy(c) else c.lam.shape[1])
         agent = model.agents[i].name if model is not None else str(i + 1)
         lines.append(f"  subgraph cluster_agent{i} {{")
         lines.append(f"    label={_quote('agent ' + agent)};")
@@ -246,13 +291,9 @@ def policy_dot(policy, model=None, threshold: float = DEFAULT_THRESHOLD) -> str:
             label = "\n".join([f"n{n}"] + _node_text(c, n, actions, threshold))
             lines.append(f"    {_quote(f'{i}:n{n}')} [label={_quote(label)}"
                          + (", penwidth=2" if c.nu[n] >= 0.5 else "") + "];")
-        for n in range(c.size):
-            for o in range(c.lam.shape[1]):
-                for m in range(c.size):
-                    p = c.lam[n, o, m]
-                    if p >= threshold:
-                        lines.append(f"    {_quote(f'{i}:n{n}')} -> {_quote(f'{i}:n{m}')} "
-                                     f"[label={_quote(f'{observations[o]} {p:.2g}')}, penwidth={0.5 + 3.5 * p:.2f}];")
+        for n, m, _, p, label in _edges(c, observations, actions, threshold):
+            lines.append(f"    {_quote(f'{i}:n{n}')} -> {_quote(f'{i}:n{m}')} "
+                         f"[label={_quote(label)}, penwidth={0.5 + 3.5 * p:.2f}];")
         lines.append("  }")
     lines.append("}")
     return "\n".join(lines) + "\n"
@@ -297,9 +338,11 @@ def draw_policy(policy, path=None, *, model=None, threshold: float = DEFAULT_THR
         size = (POLICY_SIZE_PER_AGENT[0] * agents, POLICY_SIZE_PER_AGENT[1])
     fig = figure(size, dpi)
     axes = fig.subplots(1, agents, squeeze=False)[0]
+    for i, c in enumerate(policy.controllers):
+        _check_drawable(c, i)
     for i, (ax, c) in enumerate(zip(axes, policy.controllers)):
-        actions = _labels(model, i, "action", c.pi.shape[1])
-        observations = _labels(model, i, "observation", c.lam.shape[1])
+        actions = _labels(model, i, "action", _n_actions(c))
+        observations = _labels(model, i, "observation", c.observations if _is_mealy(c) else c.lam.shape[1])
         n_nodes = c.size
         pos = [(0.0, 0.0)] if n_nodes == 1 else [
             (math.cos(math.pi / 2 + 2 * math.pi * k / n_nodes), math.sin(math.pi / 2 + 2 * math.pi * k / n_nodes))
@@ -323,38 +366,33 @@ def draw_policy(policy, path=None, *, model=None, threshold: float = DEFAULT_THR
             ax.text(tx, ty, "\n".join(_node_text(c, n, actions, threshold)), ha="left" if ox > 0.3 else
                     "right" if ox < -0.3 else "center", va="bottom" if oy > 0.3 else "top" if oy < -0.3 else "center",
                     fontsize=8, zorder=4, bbox=dict(boxstyle="round", facecolor="white", alpha=0.85, lw=0.5))
-        for n in range(n_nodes):
-            for m in range(n_nodes):
-                for o in range(c.lam.shape[1]):
-                    p = float(c.lam[n, o, m])
-                    if p < threshold:
-                        continue
-                    width = 0.5 + 3.5 * p
-                    label = f"{observations[o]} {p:.2g}"
-                    (x1, y1), (x2, y2) = pos[n], pos[m]
-                    if n == m:
-                        # A self-loop: an arc leaving and re-entering the circle on the
-                        # side of the node (the outside holds the action text).
-                        ox, oy = (x1, y1) if n_nodes > 1 else (0.0, 1.0)
-                        base = math.atan2(oy, ox) + (math.pi / 2 if n_nodes > 1 else 0.0)
-                        base += (o - (c.lam.shape[1] - 1) / 2) * 1.1
-                        a, b = base - 0.4, base + 0.4
-                        start = (x1 + r * math.cos(a), y1 + r * math.sin(a))
-                        end = (x1 + r * math.cos(b), y1 + r * math.sin(b))
-                        arrow = FancyArrowPatch(start, end, connectionstyle="arc3,rad=2.5", arrowstyle="-|>",
-                                                mutation_scale=10, lw=width, color="#555555", zorder=2)
-                        lx, ly = x1 + 3.2 * r * math.cos(base), y1 + 3.2 * r * math.sin(base)
-                    else:
-                        rad = 0.12 + 0.18 * o
-                        arrow = FancyArrowPatch((x1, y1), (x2, y2), patchA=circles[n], patchB=circles[m],
-                                                connectionstyle=f"arc3,rad={rad}", arrowstyle="-|>",
-                                                mutation_scale=12, lw=width, color="#555555", zorder=2)
-                        dx, dy = x2 - x1, y2 - y1
-                        # The midpoint of arc3's quadratic Bezier curve.
-                        lx, ly = (x1 + x2) / 2 + 0.5 * rad * dy, (y1 + y2) / 2 - 0.5 * rad * dx
-                    ax.add_patch(arrow)
-                    ax.text(lx, ly, label, fontsize=7, ha="center", va="center", color="#222222", zorder=5,
-                            bbox=dict(boxstyle="round,pad=0.15", facecolor="#fff7e6", alpha=0.8, lw=0))
+        for n, m, o, p, label in sorted(_edges(c, observations, actions, threshold),
+                                        key=lambda e: (e[0], e[1], e[2])):
+            width = 0.5 + 3.5 * p
+            (x1, y1), (x2, y2) = pos[n], pos[m]
+            if n == m:
+                # A self-loop: an arc leaving and re-entering the circle on the
+                # side of the node (the outside holds the action text).
+                ox, oy = (x1, y1) if n_nodes > 1 else (0.0, 1.0)
+                base = math.atan2(oy, ox) + (math.pi / 2 if n_nodes > 1 else 0.0)
+                base += (o - (c.lam.shape[1] - 1) / 2) * 1.1
+                a, b = base - 0.4, base + 0.4
+                start = (x1 + r * math.cos(a), y1 + r * math.sin(a))
+                end = (x1 + r * math.cos(b), y1 + r * math.sin(b))
+                arrow = FancyArrowPatch(start, end, connectionstyle="arc3,rad=2.5", arrowstyle="-|>",
+                                        mutation_scale=10, lw=width, color="#555555", zorder=2)
+                lx, ly = x1 + 3.2 * r * math.cos(base), y1 + 3.2 * r * math.sin(base)
+            else:
+                rad = 0.12 + 0.18 * o
+                arrow = FancyArrowPatch((x1, y1), (x2, y2), patchA=circles[n], patchB=circles[m],
+                                        connectionstyle=f"arc3,rad={rad}", arrowstyle="-|>",
+                                        mutation_scale=12, lw=width, color="#555555", zorder=2)
+                dx, dy = x2 - x1, y2 - y1
+                # The midpoint of arc3's quadratic Bezier curve.
+                lx, ly = (x1 + x2) / 2 + 0.5 * rad * dy, (y1 + y2) / 2 - 0.5 * rad * dx
+            ax.add_patch(arrow)
+            ax.text(lx, ly, label, fontsize=7, ha="center", va="center", color="#222222", zorder=5,
+                    bbox=dict(boxstyle="round,pad=0.15", facecolor="#fff7e6", alpha=0.8, lw=0))
         agent = model.agents[i].name if model is not None else str(i + 1)
         ax.set_title(f"agent {agent}: {n_nodes} node{'s' if n_nodes != 1 else ''}")
     if path is not None:

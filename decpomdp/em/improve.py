@@ -21,6 +21,8 @@ structures are left as they are.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ..controllers import FSC, JointPolicy
@@ -89,6 +91,11 @@ class Improver:
         self.model, self.discount, self.method, self.allowed = model, discount, method, allowed
         self.scale = reward_scale(model, discount)
         self.evaluations = 0
+        #: A ``time.perf_counter()`` value after which no further candidate is tried (None: never).
+        self.deadline = None
+
+    def late(self) -> bool:
+        return self.deadline is not None and time.perf_counter() >= self.deadline
 
     def value(self, policy) -> float:
         self.evaluations += 1
@@ -120,6 +127,8 @@ class Improver:
         trials = [(nodes, start)] + [([q], None) for q in nodes] + [([], start)]
         changed = False
         for chosen, first in trials:
+            if self.late():
+                break
             new = _deterministic(c, chosen, actions, successors, first)
             if _same(new, c):
                 continue
@@ -145,7 +154,7 @@ class Improver:
                 any_change |= changed
                 if changed and callback is not None and callback(policy, value):
                     return policy, value, rounds
-            if not any_change:
+            if not any_change or self.late():
                 return policy, value, rounds
         return policy, value, max_rounds
 

@@ -67,6 +67,9 @@ def run_restart(model, k: int, state, settings, start_time: float, callback=None
     >>> run_restart(m, 1, None, s, time.perf_counter()).seed
     (0, 1)
     """
+    if settings.algorithm == "pipeline":
+        from .pipeline import pipeline_restart
+        return pipeline_restart(model, k, state, settings, start_time, callback, on_state, deadline)
     start = None if state is not None else start_policy(model, settings.nodes, settings.seed, k, settings.restarts)
     run = run_em(model, start, settings, callback=callback, state=state, on_state=on_state, start_time=start_time,
                  seed=(settings.seed, k), restart=k, deadline=deadline)
@@ -90,6 +93,7 @@ def improve_run(model, run: RunResult, settings, start_time: float, deadline=Non
     """
     scale = reward_scale(model, settings.discount)
     improver = Improver(model, settings.discount, settings.method)
+    improver.deadline = deadline
     history = list(run.history)
     counts = [run.e_steps, run.history[-1].m_steps if run.history else 0]
 
@@ -120,6 +124,7 @@ def improve_run(model, run: RunResult, settings, start_time: float, deadline=Non
 
     if not late():
         policy, value, _ = improver.sweep(policy, value, callback=on_change)
+        stopped[0] = stopped[0] or late()
     if policy is run.policy:
         return run
     exact = evaluate(model, policy, settings.discount)  # the reported value: the automatic engine's

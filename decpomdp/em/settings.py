@@ -21,7 +21,7 @@ from .accelerate import ACCELERATORS
 
 
 #: The algorithms a solve runs per restart (see :class:`Settings`).
-ALGORITHMS = ("em", "improve")
+ALGORITHMS = ("em", "improve", "pipeline")
 
 
 class SettingsError(ValueError):
@@ -126,7 +126,9 @@ class Settings:
         ``"em"``: EM alone (the paper's algorithm, accelerated as
         ``accelerate`` says); ``"improve"``: each restart's EM result is then
         polished by deterministic improvement sweeps (:mod:`decpomdp.em.improve`),
-        never to a lower value.
+        never to a lower value; ``"pipeline"``: the restarts take turns among
+        MBDP periodic starts, Mealy, open-loop and random Moore starts, each
+        with EM and sweeps where they are cheap (:mod:`decpomdp.em.pipeline`).
     accelerate : str
         The accelerator of the EM map (:mod:`decpomdp.em.accelerate`):
         ``"squarem"`` (10-30 times fewer E-steps to the same likelihood on

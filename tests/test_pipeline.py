@@ -1,0 +1,170 @@
+"""The pipeline algorithm (issue 12): its starts, reported values, time limit, Mealy drawings."""
+
+import itertools
+import json
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import decpomdp as dp
+from decpomdp import cli
+from decpomdp.controllers import FSC, Mealy
+from decpomdp.draw import draw_policy, policy_dot
+from decpomdp.em import Settings, pipeline
+from decpomdp.em.mbdp import mbdp_search
+from decpomdp.em.restarts import run_restart
+from decpomdp.inference import reference_value
+from decpomdp.controllers import JointPolicy
+from decpomdp.models.flat import from_joint_tables, make_agents
+
+
+def random_model(rng, n_agents, states=3, actions=2, observations=2):
+    agents = make_agents([actions] * n_agents, [observations] * n_agents)
+    A = (actions,) * n_agents
+    T = rng.dirichlet(np.ones(states), size=(states,) + A)
+    O = rng.dirichlet(np.ones(observations ** n_agents), size=A + (states,)).reshape(
+        A + (states,) + (observations,) * n_agents)
+    return from_joint_tables("random", states, agents, rng.dirichlet(np.ones(states)), T, O,
+                             rng.normal(size=(states,) + A), discount=0.9)
+
+
+def test_the_schedule_takes_turns(problems):
+    m = dp.models.dectiger()
+    kinds = [pipeline.start_kind(m, Settings(algorithm="pipeline"), k)[0] for k in range(9)]
+    assert kinds == ["periodic", "mealy", "periodic", "periodic", "open-loop", "periodic", "periodic", "moore",
+                     "periodic"]
+    # A 1-node Mealy controller on Mars is 256 x 9^2 interface entries: not cheap, a periodic start instead.
+    mars = dp.load(problems / "Mars.dpomdp", discount=0.9)
+    assert pipeline.start_kind(mars, Settings(), 1) == pipeline.FALLBACK
+
+
+def test_dectiger_restart_0_passes_13_and_reports_the_exact_value():
+    m = dp.models.dectiger().with_discount(0.9)
+    s = Settings(algorithm="pipeline", max_iter=300)
+    r = run_restart(m, 0, None, s, time.perf_counter())
+    assert r.value == pytest.approx(13.4486, abs=1e-3)  # always listening: -20; Peri: 13.45
+    assert abs(r.value - dp.evaluate(m, r.policy)) <= 1e-9
+    assert abs(r.value - reference_value(m, r.policy)) <= 1e-9
+    assert r.history[0].phase == "mbdp" and [h.iteration for h in r.history] == list(range(len(r.history)))
+    assert {h.phase for h in r.history} <= {"mbdp", "em", "polish", "sweep"}
+
+
+def test_restart_1_is_recycling_s_one_node_mealy_controller():
+    m = dp.models.get("recycling").with_discount(0.9)
+    s = Settings(algorithm="pipeline", max_iter=500)
+    values = [run_restart(m, k, None, s, time.perf_counter()) for k in (1, 9)]  # both Mealy restarts
+    assert all(isinstance(c, Mealy) and c.size == 1 for r in values for c in r.policy.controllers)
+    assert max(r.value for r in values) == pytest.approx(31.929, abs=1e-3)
+
+
+def test_an_mbdp_controller_kept_as_it_is_reports_evaluate_s_value(monkeypatch):
+    monkeypatch.setattr(pipeline, "CHEAP", 0)  # no EM: the MBDP controller is the result
+    for spec in ("broadcast", "meeting", "dectiger:3"):
+        m = dp.models.get(spec).with_discount(0.9)
+        r = run_restart(m, 0, None, Settings(algorithm="pipeline"), time.perf_counter())
+        assert r.stopped == "mbdp" and [h.phase for h in r.history] == ["mbdp"]
+        assert abs(r.value - dp.evaluate(m, r.policy)) <= 1e-9, spec
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n_agents=st.integers(2, 3), layers=st.integers(1, 3),
+       width=st.integers(1, 2))
+def test_mbdp_values_equal_the_brute_force_value_of_the_plain_fsc(seed, n_agents, layers, width):
+    """The value the pipeline reports for an MBDP controller is the periodic evaluation; it equals
+    the brute-force reference of the same controller as a plain Moore FSC."""
+    m = random_model(np.random.default_rng(seed), n_agents)
+    r = mbdp_search(m, layers, width, seed=seed, rounds=1)
+    plain = dp.JointPolicy([FSC(c.nu, c.pi, c.lam) for c in r.policy.controllers])
+    assert r.value == pytest.approx(reference_value(m, plain), abs=1e-9)
+
+
+def test_open_loop_is_the_best_one_node_policy_by_enumeration():
+    m = dp.models.get("dectiger:3").with_discount(0.9)
+    policy, value = pipeline.open_loop(m)
+    A = [a.action.size for a in m.agents]
+    best = max(reference_value(m, dp.JointPolicy([FSC.deterministic([a], [[0, 0]], n) for a, n in zip(j, A)]))
+               for j in itertools.product(*(range(n) for n in A)))
+    assert value == pytest.approx(best, abs=1e-9)
+    assert value == pytest.approx(reference_value(m, policy), abs=1e-9)
+
+
+def test_open_loop_by_coordinate_ascent_beyond_the_enumeration(monkeypatch):
+    monkeypatch.setattr(pipeline, "OPEN_LOOP_ENUMERATION", 1)
+    m = dp.models.dectiger()
+    policy, value = pipeline.open_loop(m)
+    assert [c.size for c in policy.controllers] == [1, 1]
+    assert value == pytest.approx(-20.0, abs=1e-9)  # always listen is the best one-node policy
+
+
+def test_pipeline_solve_beats_em_from_the_same_seed_on_dectiger():
+    m = dp.models.dectiger()
+    em = dp.solve(m, algorithm="em", restarts=3, seed=0, max_iter=300, discount=0.9)
+    pipe = dp.solve(m, algorithm="pipeline", restarts=3, seed=0, max_iter=300, discount=0.9)
+    assert pipe.value >= 13.0 > em.value
+    assert len(pipe.runs) == 3 and [r.restart for r in pipe.runs] == [0, 1, 2]
+
+
+def test_cli_pipeline_value_equals_evaluate_of_its_file(tmp_path, capsys):
+    out = tmp_path / "p.json"
+    assert cli.main(["solve", "broadcast", "--discount", "0.9", "--algorithm", "pipeline", "--restarts", "3",
+                     "--max-iter", "300", "--out", str(out), "--quiet"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["value"] >= 9.25  # broadcast's best known 9.271; plain EM 9.100
+    capsys.readouterr()
+    assert cli.main(["evaluate", "broadcast", str(out), "--discount", "0.9"]) == 0
+    printed = capsys.readouterr().out
+    value = float(printed.split()[-1]) if printed.split()[-1][0].isdigit() else None
+    exact = dp.evaluate(dp.models.get("broadcast").with_discount(0.9), JointPolicy.load(out))
+    assert abs(doc["value"] - exact) <= 1e-9
+    if value is not None:
+        assert abs(value - doc["value"]) <= 1e-6 * max(1, abs(value))
+
+
+def test_the_time_limit_stops_the_pipeline_with_the_best_policy_written(tmp_path):
+    out = tmp_path / "p.json"
+    t = time.perf_counter()
+    assert cli.main(["solve", "recycling", "--discount", "0.9", "--algorithm", "pipeline", "--restarts", "10000",
+                     "--time-limit", "4", "--out", str(out), "--quiet"]) == 0
+    wall = time.perf_counter() - t
+    assert wall < 4 + 6
+    doc = json.loads(out.read_text())
+    m = dp.models.get("recycling").with_discount(0.9)
+    assert abs(doc["value"] - dp.evaluate(m, JointPolicy.load(out))) <= 1e-9
+    assert doc["value"] >= max(r["value"] for r in doc["restarts"]) - 1e-12
+    assert len(doc["restarts"]) < 10000
+
+
+def test_old_settings_files_load_as_em():
+    doc = Settings(algorithm="pipeline").to_dict()
+    assert Settings.from_dict(doc).algorithm == "pipeline"
+    del doc["algorithm"]
+    assert Settings.from_dict(doc).algorithm == "em"
+
+
+# -- drawing Mealy controllers --------------------------------------------------------------
+def test_policy_dot_labels_a_mealy_edge_with_its_observation_and_action():
+    m = dp.models.dectiger()
+    # Listen first; after hearing left open right, after hearing right open left; one node.
+    c = Mealy.deterministic([[2, 1, 0]], [[0, 0, 0]], n_actions=3)
+    text = policy_dot(dp.JointPolicy([c, c]), m)
+    labels = [m.agents[0].observation.labels[o] for o in range(2)]
+    actions = list(m.agents[0].action.labels)
+    assert f"first {actions[0]} 1" in text
+    assert f"{labels[0]} / {actions[2]}; 1" in text and f"{labels[1]} / {actions[1]}; 1" in text
+    assert f"start / {actions[0]}; 1" in text
+    assert text.count("->") == 6  # 3 rows (2 observations and the start) per agent
+
+
+def test_draw_policy_draws_mealy_and_refuses_other_controllers(tmp_path):
+    m = dp.models.get("recycling")
+    fig = draw_policy(dp.random_policy(m, 2, seed=0, kind="mealy"), tmp_path / "m.png", model=m)
+    assert len(fig.axes) == 2 and (tmp_path / "m.png").stat().st_size > 1000
+
+    class Other:
+        size = 1
+
+    with pytest.raises(TypeError, match="agent 1: cannot draw a Other controller"):
+        policy_dot(type("P", (), {"controllers": [Other()]})(), None)
