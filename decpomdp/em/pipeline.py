@@ -8,7 +8,8 @@ its random draws from restart ``k``'s seed, so a restart's result depends
 only on the settings and ``k``, wherever it runs):
 
 * ``("periodic", M, dw)``: an MBDP start (:func:`decpomdp.em.mbdp.mbdp_search`)
-  of ``M`` layers of ``W + dw`` nodes, ``W`` the largest of ``Settings.nodes``;
+  of ``M`` layers of ``W + dw`` nodes, ``W`` the largest of ``Settings.nodes``
+  (less where ``width ** agents`` would pass :data:`MAX_JOINT_TREES`);
   where EM on the periodic controller is cheap (:data:`CHEAP` interface
   entries), EM from it smoothed by :data:`EPSILON` within the structure,
   then polish and sweeps (:func:`decpomdp.em.restarts.improve_run`); the
@@ -59,6 +60,10 @@ CHEAP = 5000
 
 #: The smoothing of an MBDP start for EM (a deterministic controller is a fixed point of EM).
 EPSILON = 0.05
+
+#: An MBDP start's width is cut to keep width ** agents at most this (joint trees per layer; the
+#: 5-agent star sensor network takes over 100 s for width 3, 1 s for width 2).
+MAX_JOINT_TREES = 100
 
 #: The open-loop start enumerates every joint action up to this many.
 OPEN_LOOP_ENUMERATION = 256
@@ -154,6 +159,8 @@ def pipeline_restart(model, k: int, state, settings, start_time: float, callback
         return _open_loop(model, k, state, improve, start_time, callback, on_state, deadline)
     _, layers, extra = kind
     width = width_of(settings.nodes) + extra
+    while width > 1 and width ** model.n_agents > MAX_JOINT_TREES:
+        width -= 1
     try:
         search = mbdp_search(model, layers, width, seed=rng, discount=settings.discount)
     except ValueError:  # the flat joint tables do not fit (ResourceError) or too many agents

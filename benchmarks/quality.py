@@ -1,0 +1,195 @@
+"""Plain EM against the pipeline from the same seeds and time budget: values, sizes, seconds.
+
+For each problem, ``dp.solve`` runs twice with seed 0, default settings
+(3 nodes) and a time budget of ``--time-limit`` seconds (restarts until the
+budget is spent): once with ``algorithm="em"`` (the paper's EM, SQUAREM
+accelerated, as ``decpomdp solve --algorithm em``) and once with
+``algorithm="pipeline"`` (:mod:`decpomdp.em.pipeline`).  The two runs of a
+problem run side by side in two processes, so they share the machine's load
+alike.  The table gives the best and median value over the restarts that
+finished, the best policy's controller sizes, restarts done and seconds;
+for the sensor networks and ``dectiger:3`` also the best one-node
+(open-loop) policy.  Every best value is checked against
+``decpomdp.evaluate`` of the policy (to 1e-9).
+
+Problems (gamma 0.9): Dec-Tiger, broadcast, recycling, meeting 2 x 2, box
+pushing, Mars rovers (``../shared/problems``), the 4- and 5-agent sensor
+networks of ``../shared/problems/ndpomdp`` and ``dectiger:3``.
+
+Usage::
+
+    python benchmarks/quality.py [--time-limit 60] [--only tiger box ...] [--out benchmarks/results]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import concurrent.futures as cf  # noqa: E402
+import json  # noqa: E402
+import multiprocessing as mp  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import decpomdp as dp  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+PROBLEMS = REPO.parent / "shared" / "problems"
+
+#: name -> (label, model spec or file, target: (value, what) or None)
+PROBLEM_SET = {
+    "tiger": ("Dec-Tiger", PROBLEMS / "dectiger.dpomdp", 13.0),
+    "broadcast": ("broadcast", PROBLEMS / "broadcastChannel.dpomdp", 9.25),
+    "recycling": ("recycling", PROBLEMS / "recycling.dpomdp", 31.9),
+    "meeting": ("meeting 2x2", "meeting", 6.70),
+    "box": ("box pushing", PROBLEMS / "boxPushingUAI07.dpomdp", 150.0),
+    "mars": ("Mars rovers", PROBLEMS / "Mars.dpomdp", 24.2),
+    "sensor4": ("sensor net 4", PROBLEMS / "ndpomdp" / "example4_3-1.ndpomdp", None),
+    "sensor4star": ("sensor net 4 star", PROBLEMS / "ndpomdp" / "example4_star_3-1.ndpomdp", None),
+    "sensor5P": ("sensor net 5P", PROBLEMS / "ndpomdp" / "example5P_3-1.ndpomdp", None),
+    "sensor5star": ("sensor net 5 star", PROBLEMS / "ndpomdp" / "example5_star_3-1.ndpomdp", None),
+    "tiger3": ("dectiger:3", "dectiger:3", None),
+}
+
+#: Problems whose target is "at least plain EM and the best one-node policy".
+RELATIVE = {"sensor4", "sensor4star", "sensor5P", "sensor5star", "tiger3"}
+
+
+def load(source):
+    warnings.simplefilter("ignore")
+    if isinstance(source, Path):
+        return dp.load(source, discount=0.9)
+    return dp.models.get(source).with_discount(0.9)
+
+
+def sizes(policy) -> list:
+    return [c.size for c in policy.controllers]
+
+
+def kinds(policy) -> list:
+    from decpomdp.controllers import Mealy, check_periodic
+    out = []
+    for c in policy.controllers:
+        if isinstance(c, Mealy):
+            out.append("mealy")
+            continue
+        try:
+            layers = next(L for L in range(2, c.size + 1) if c.size % L == 0 and _periodic(c, c.size // L))
+            out.append(f"periodic {layers}x{c.size // layers}")
+        except StopIteration:
+            out.append("moore")
+    return out
+
+
+def _periodic(c, width) -> bool:
+    from decpomdp.controllers import check_periodic
+    try:
+        check_periodic(c, width)
+        return True
+    except Exception:
+        return False
+
+
+def run(name: str, algorithm: str, time_limit: float) -> dict:
+    label, source, _ = PROBLEM_SET[name]
+    model = load(source)
+    t = time.perf_counter()
+    result = dp.solve(model, algorithm=algorithm, restarts=100000, seed=0, time_limit=time_limit)
+    seconds = time.perf_counter() - t
+    values = [r.value for r in result.runs]
+    check = dp.evaluate(model, result.policy)
+    row = {"problem": name, "label": label, "algorithm": algorithm, "best": result.value,
+           "median": statistics.median(values), "restarts": len(values), "sizes": sizes(result.policy),
+           "kinds": kinds(result.policy), "seconds": seconds, "evaluate": check,
+           "evaluate_matches": abs(check - result.value) <= 1e-9,
+           "best_restart": max(result.runs, key=lambda r: r.value).restart}
+    if name in RELATIVE and algorithm == "em":
+        from decpomdp.em.pipeline import open_loop
+        row["one_node"] = open_loop(model)[1]
+    return row
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="+", choices=list(PROBLEM_SET))
+    parser.add_argument("--time-limit", type=float, default=60.0,
+                        help="seconds per problem and algorithm (the issue's full budget: 600)")
+    parser.add_argument("--workers", type=int, default=2, help="processes (2: the two algorithms side by side)")
+    parser.add_argument("--out", default=str(REPO / "benchmarks" / "results"))
+    args = parser.parse_args(argv)
+    names = args.only or list(PROBLEM_SET)
+    jobs = [(n, a) for n in names for a in ("em", "pipeline")]
+    rows = []
+    with cf.ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(run, n, a, args.time_limit): (n, a) for n, a in jobs}
+        for f in cf.as_completed(futures):
+            row = f.result()
+            rows.append(row)
+            print(f"{row['label']:18s} {row['algorithm']:9s} best {row['best']:.4f} median {row['median']:.4f} "
+                  f"sizes {row['sizes']} restarts {row['restarts']} {row['seconds']:.0f} s", flush=True)
+    by = {(r["problem"], r["algorithm"]): r for r in rows}
+    lines = [f"# Plain EM against the pipeline (gamma 0.9, seed 0, {args.time_limit:g} s per problem and algorithm)",
+             "", "Generated by `python benchmarks/quality.py --time-limit "
+             f"{args.time_limit:g}` on 2 shared cores (the two algorithms of a problem side by side); "
+             "values exact, each best value equal to `decpomdp evaluate` of its policy to 1e-9.", "",
+             "| problem | target | EM best | EM median | EM sizes | EM restarts | pipeline best | pipeline median | "
+             "pipeline sizes (kind) | pipeline restarts | seconds (EM / pipeline) | met |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n in names:
+        em, pipe = by[(n, "em")], by[(n, "pipeline")]
+        target = PROBLEM_SET[n][2]
+        if n in RELATIVE:
+            bar = max(em["best"], em["one_node"])
+            target_text = f">= EM {em['best']:.4f}, one-node {em['one_node']:.4f}"
+        else:
+            bar = target
+            target_text = f">= {target:g}" if n != "meeting" else "> 6.70 (EM, paper)"
+        met = pipe["best"] >= bar - 1e-9 if n != "meeting" else pipe["best"] > bar
+        lines.append(f"| {em['label']} | {target_text} | {em['best']:.4f} | {em['median']:.4f} | {em['sizes']} | "
+                     f"{em['restarts']} | {pipe['best']:.4f} | {pipe['median']:.4f} | {pipe['sizes']} "
+                     f"({', '.join(sorted(set(pipe['kinds'])))}) | {pipe['restarts']} | "
+                     f"{em['seconds']:.0f} / {pipe['seconds']:.0f} | {'yes' if met else 'no'} |")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "quality.md").write_text("\n".join(lines) + "\n")
+    (out / "quality.json").write_text(json.dumps({"time_limit": args.time_limit, "rows": rows}, indent=1) + "\n")
+    plot(names, by, out / "quality.png", args.time_limit)
+    print("\n".join(lines))
+    return 0 if all(r["evaluate_matches"] for r in rows) else 1
+
+
+def plot(names, by, path, time_limit):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(11, 5))
+    x = np.arange(len(names))
+    ref = [max(abs(by[(n, "em")]["best"]), abs(by[(n, "pipeline")]["best"]), 1e-12) for n in names]
+    for dx, alg, color in ((-0.2, "em", "#999999"), (0.2, "pipeline", "#1f77b4")):
+        best = [by[(n, alg)]["best"] / r for n, r in zip(names, ref)]
+        median = [by[(n, alg)]["median"] / r for n, r in zip(names, ref)]
+        ax.bar(x + dx, best, 0.38, color=color, label=f"{alg} best")
+        ax.plot(x + dx, median, "k_", markersize=14, label=f"{alg} median" if alg == "em" else "median")
+    for i, n in enumerate(names):
+        t = PROBLEM_SET[n][2]
+        if t is not None and n != "meeting":
+            ax.plot([i - 0.4, i + 0.4], [t / ref[i]] * 2, "r--", lw=1, label="target" if i == 0 else None)
+    ax.set_xticks(x, [PROBLEM_SET[n][0] for n in names], rotation=30, ha="right")
+    ax.set_ylabel("value / the larger |best| of the two")
+    ax.set_title(f"Plain EM vs the pipeline, {time_limit:g} s each, gamma 0.9")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
