@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from .controllers import FSC, Mealy
 from .dbn import base_name, is_next
 from .plot import figure, save_figure
 
@@ -219,12 +220,10 @@ def _node_text(c, n: int, actions, threshold: float) -> list:
 
 
 def _is_mealy(c) -> bool:
-    from .controllers import Mealy
     return isinstance(c, Mealy)
 
 
 def _check_drawable(c, i: int):
-    from .controllers import FSC
     if not isinstance(c, FSC) and not _is_mealy(c):
         raise TypeError(f"agent {i + 1}: cannot draw a {type(c).__name__} controller (only Moore FSC and Mealy)")
 

@@ -39,11 +39,12 @@ import time
 
 import numpy as np
 
-from ..controllers import FSC, JointPolicy, Mealy, periodic_from_choices
+from ..controllers import FSC, JointPolicy, Mealy, periodic_from_choices, random_policy
 from ..inference import evaluate, plan, reward_scale
 from .improve import Improver
 from .mbdp import mbdp_search
 from .results import Record, RunResult, RunState
+from .run import run_em
 
 #: Restart k's start: SCHEDULE[k % len(SCHEDULE)] (see the module notes).  Measured (gamma 0.9):
 #: 3 x 3 gives Dec-Tiger 13.45 after EM and polish, 5 x 3 box pushing 199.8, 3 x 5 Mars 24.4, a
@@ -126,37 +127,36 @@ def _mbdp_result(model, settings, search, history, start_time, k, callback) -> R
 
 
 def pipeline_restart(model, k: int, state, settings, start_time: float, callback=None, on_state=None,
-                     deadline: float | None = None) -> RunResult:
+                     deadline: float | None = None, *, child, improve_run, moore) -> RunResult:
     """Restart ``k`` of a pipeline solve (see the module notes); ``state`` continues its EM part.
+
+    :func:`decpomdp.em.restarts.run_restart` calls it with ``child`` (restart ``k``'s
+    ``SeedSequence``), its ``improve_run`` and ``moore(settings)``, the improve restart.
 
     Examples
     --------
     >>> import time, decpomdp as dp
     >>> from decpomdp.em import Settings
     >>> m = dp.models.dectiger(); s = Settings(algorithm="pipeline", max_iter=300)
-    >>> r = pipeline_restart(m, 0, None, s, time.perf_counter())
+    >>> from decpomdp.em.restarts import run_restart
+    >>> r = run_restart(m, 0, None, s, time.perf_counter())
     >>> round(r.value, 2), abs(r.value - dp.evaluate(m, r.policy)) < 1e-9, r.history[0].phase
     (13.45, True, 'mbdp')
     """
-    from .restarts import improve_run, restart_seeds, run_restart, start_policy
-    from .run import run_em
-
     kind = start_kind(model, settings, k)
-    child = restart_seeds(settings.seed, settings.restarts)[k]
     rng = np.random.default_rng(child)
     seed = (settings.seed, k)
     improve = settings.replace(algorithm="improve")
     if kind[0] == "moore":
-        return run_restart(model, k, state, improve, start_time, callback, on_state, deadline)
+        return moore(improve)
     if kind[0] == "mealy":
         start = None
         if state is None:
-            from ..controllers import random_policy
             start = random_policy(model, kind[1], seed=rng, kind="mealy")
         return run_em(model, start, settings, callback=callback, state=state, on_state=on_state,
                       start_time=start_time, seed=seed, restart=k, deadline=deadline)
     if kind[0] == "open-loop":
-        return _open_loop(model, k, state, improve, start_time, callback, on_state, deadline)
+        return _open_loop(model, k, improve, start_time, callback, deadline, improve_run)
     _, layers, extra = kind
     width = width_of(settings.nodes) + extra
     while width > 1 and width ** model.n_agents > MAX_JOINT_TREES:
@@ -164,7 +164,7 @@ def pipeline_restart(model, k: int, state, settings, start_time: float, callback
     try:
         search = mbdp_search(model, layers, width, seed=rng, discount=settings.discount)
     except ValueError:  # the flat joint tables do not fit (ResourceError) or too many agents
-        return run_restart(model, k, state, improve, start_time, callback, on_state, deadline)
+        return moore(improve)
     history: list = []
     if _interface(model, _moore_sizes(search.policy)) > CHEAP or (
             deadline is not None and time.perf_counter() >= deadline):
@@ -227,10 +227,8 @@ def open_loop(model, discount=None, method: str = "auto") -> tuple:
     return policy, value
 
 
-def _open_loop(model, k, state, settings, start_time, callback, on_state, deadline) -> RunResult:
+def _open_loop(model, k, settings, start_time, callback, deadline, improve_run) -> RunResult:
     """The open-loop restart: the best one-node policy, then the sweeps."""
-    from .restarts import improve_run
-
     policy, value = open_loop(model, settings.discount, settings.method)
     scale = reward_scale(model, settings.discount)
     history = [_record([], value, scale.likelihood(value), time.perf_counter() - start_time, "open-loop")]

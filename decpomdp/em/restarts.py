@@ -16,6 +16,7 @@ import time
 from ..controllers import JointPolicy, random_policy
 from ..inference import evaluate, reward_scale
 from .improve import GAIN_TOL, Improver, round_policy
+from .pipeline import pipeline_restart
 from .results import Record, RunResult
 from .run import run_em
 
@@ -68,8 +69,10 @@ def run_restart(model, k: int, state, settings, start_time: float, callback=None
     (0, 1)
     """
     if settings.algorithm == "pipeline":
-        from .pipeline import pipeline_restart
-        return pipeline_restart(model, k, state, settings, start_time, callback, on_state, deadline)
+        return pipeline_restart(
+            model, k, state, settings, start_time, callback, on_state, deadline,
+            child=restart_seeds(settings.seed, settings.restarts)[k], improve_run=improve_run,
+            moore=lambda s: run_restart(model, k, state, s, start_time, callback, on_state, deadline))
     start = None if state is not None else start_policy(model, settings.nodes, settings.seed, k, settings.restarts)
     run = run_em(model, start, settings, callback=callback, state=state, on_state=on_state, start_time=start_time,
                  seed=(settings.seed, k), restart=k, deadline=deadline)
