@@ -107,7 +107,8 @@ def timing(agents: int, repeat: int) -> dict:
 
 def quality(agents: int, restarts: int, iters: int, episodes: int) -> dict:
     m = dp.models.firefighting(agents)
-    settings = dp.Settings(nodes=2, restarts=restarts, max_iter=iters, seed=0, method="factored", episodes=0)
+    settings = dp.Settings(nodes=2, restarts=restarts, max_iter=iters, seed=0, method="factored", episodes=0,
+                           algorithm="em")
     t0 = time.perf_counter()
     result = dp.solve(m, settings)
     seconds = time.perf_counter() - t0
@@ -198,7 +199,7 @@ def main(argv=None) -> None:
         "clusters); values are the exact values of the final policies; the likelihood error is the factored "
         "likelihood's relative error against the exact likelihood of the same policy, at every iteration.\n\n"
         + accuracy_table + "\n\n## Time per E-step (median)\n\n" + timing_table
-        + "\n\n## Quality at scale\n\n`dp.solve(..., method='factored')` (default settings otherwise); the EM "
+        + "\n\n## Quality at scale\n\n`dp.solve(..., method='factored', algorithm='em')` (default settings otherwise); the EM "
         "policy, the hand-written baseline (`controllers.baseline_policy`: fight at a house where you see "
         "flames) and the best of the solve's random starts (by approximate value), each simulated with "
         f"{args.episodes:,} episodes, seed 1.\n\n" + quality_table + "\n")

@@ -5,7 +5,7 @@ repository; ``--problems`` to point elsewhere) this loads the model (discount
 0.9, the loader's default: the files have none), solves it with 2-node
 controllers by EM on the decomposed E-step::
 
-    dp.solve(m, nodes=2, restarts=1, seed=0, max_iter=2000, tol=1e-8)
+    dp.solve(m, nodes=2, restarts=1, seed=0, max_iter=2000, tol=1e-8, algorithm="em")
 
 and prints one row per file:
 
@@ -209,7 +209,7 @@ def run_file(name, problems=PROBLEMS, max_iter=MAX_ITER, tol=TOL, check_joint=Fa
     load_s = time.perf_counter() - t
     groups, states, interface, whole = sizes_of(m)
     t = time.perf_counter()
-    r = dp.solve(m, nodes=NODES, restarts=1, seed=0, max_iter=max_iter, tol=tol)
+    r = dp.solve(m, nodes=NODES, restarts=1, seed=0, max_iter=max_iter, tol=tol, algorithm="em")
     seconds = time.perf_counter() - t
     rand = random_values(m)
     one, actions, _ = best_one_node(m)
@@ -234,7 +234,7 @@ def main(argv=None) -> int:
     if not Path(args.problems).is_dir():
         print(f"no benchmark files at {args.problems}", file=sys.stderr)
         return 2
-    print(f"dp.solve(m, nodes={NODES}, restarts=1, seed=0, max_iter={args.max_iter}, tol={args.tol:g}); "
+    print(f"dp.solve(m, nodes={NODES}, restarts=1, seed=0, max_iter={args.max_iter}, tol={args.tol:g}, algorithm='em'); "
           f"discount 0.9; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
     head = (f"{'file':20s} {'agents':>6s} {'groups':>6s} {'max group':>13s} {'whole':>9s} {'iters':>5s} "
             f"{'seconds':>7s} {'value':>11s} {'random mean/best':>17s} {'one-node':>9s}")

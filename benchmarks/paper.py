@@ -74,7 +74,7 @@ def run_experiment(path, sizes, restarts, seed, max_iter, tol, log, workers=1):
     for nodes in sizes:
         t0 = time.perf_counter()
         result = dp.solve(model, nodes=nodes, restarts=restarts, seed=seed, max_iter=max_iter, tol=tol,
-                          workers=workers, accelerate="none")  # the paper's plain EM
+                          workers=workers, accelerate="none", algorithm="em")  # the paper's plain EM
         seconds = time.perf_counter() - t0
         values = [r.value for r in result.runs]
         rows.append({

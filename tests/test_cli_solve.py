@@ -59,7 +59,8 @@ def same_tables(t, policy):
 def test_sigint_mid_run_writes_the_best_policy_reported(tmp_path):
     # Runs long enough (about a second each) that the signal lands mid-run however fast EM is.
     proc = start_solve("dectiger", "--nodes", "4", "--restarts", "50", "--tol", "-1", "--max-iter", "3000",
-                       "--every", "20", "--accelerate", "none", "--out", "best.json", cwd=tmp_path)
+                       "--every", "20", "--accelerate", "none", "--algorithm", "em", "--out", "best.json",
+                       cwd=tmp_path)
     lines, err = signal_when(proc, r"^restart 1 iteration 60:", signal.SIGINT)
     assert proc.returncode == cli.EXIT_INTERRUPTED == 130
     assert "SIGINT: stopping after the current iteration" in err
@@ -84,7 +85,8 @@ def test_sigterm_then_resume_continues_the_uninterrupted_trajectory(tmp_path):
     # Runs that cannot finish before the signal (10^8 iterations, never stopped by
     # the tolerance): the signal lands mid-run by construction, however fast EM
     # is and however late the progress lines are read.
-    settings = ["--nodes", "2", "--restarts", "3", "--seed", "0", "--max-iter", "100000000", "--tol", "-1"]
+    settings = ["--nodes", "2", "--restarts", "3", "--seed", "0", "--max-iter", "100000000", "--tol", "-1",
+                "--algorithm", "em"]
     proc = start_solve("dectiger", *settings, "--every", "10", "--checkpoint", "ck.json", "--checkpoint-every", "7",
                        cwd=tmp_path)
     _, err = signal_when(proc, r"^restart 0 iteration 10:", signal.SIGTERM)
@@ -144,7 +146,8 @@ def test_resume_refuses_other_settings(tmp_path, capsys):
 
 def test_plain_progress_lines_and_quiet(tmp_path, capsys):
     code, out, err = run_main(["solve", "dectiger", "--nodes", "2", "--restarts", "2", "--max-iter", "20",
-                               "--tol", "-1", "--every", "10", "--progress", "lines", "--accelerate", "none"], capsys)
+                               "--tol", "-1", "--every", "10", "--progress", "lines", "--accelerate", "none",
+                               "--algorithm", "em"], capsys)
     assert code == 0 and err == ""
     matches = [LINE.match(line) for line in out.splitlines() if LINE.match(line)]
     assert [(int(m.group(1)), int(m.group(2))) for m in matches] == [(0, 0), (0, 10), (0, 20), (1, 0), (1, 10),
@@ -189,7 +192,8 @@ def test_result_file_plot_and_draw(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     result = tmp_path / "r.json"
     code, _, _ = run_main(["solve", "dectiger", "--nodes", "2", "--restarts", "3", "--seed", "3", "--max-iter", "30",
-                           "--tol", "-1", "--accelerate", "none", "--out", result, "--quiet"], capsys)
+                           "--tol", "-1", "--accelerate", "none", "--algorithm", "em", "--out", result, "--quiet"],
+                          capsys)
     assert code == 0
     doc = json.loads(result.read_text())
     for key in ("format", "discount", "agents", "value", "likelihood", "history", "runs"):

@@ -116,8 +116,8 @@ def test_factored_node_controller_evaluates_and_solves():
 
 def test_solve_is_reproducible_and_keeps_best():
     m = dp.models.dectiger()
-    a = dp.solve(m, nodes=2, restarts=3, seed=3, max_iter=40, accelerate="none")  # the middle restart is the best
-    b = dp.solve(m, nodes=2, restarts=3, seed=3, max_iter=40, accelerate="none")
+    a = dp.solve(m, nodes=2, restarts=3, seed=3, max_iter=40, accelerate="none", algorithm="em")  # the middle is best
+    b = dp.solve(m, nodes=2, restarts=3, seed=3, max_iter=40, accelerate="none", algorithm="em")
     assert a.value == b.value
     assert [r.value for r in a.runs] == [r.value for r in b.runs]
     assert [r.value for r in a.runs].index(a.value) == 1  # the middle one: neither first nor last wins by accident

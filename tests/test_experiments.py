@@ -23,7 +23,7 @@ MODEL = dp.models.dectiger()
 #: A small solve: 4 restarts of 2-node controllers, 60 iterations each of plain
 #: EM, never stopped early by the tolerance (so every run has 61 records; the
 #: accelerated runs' resumption and workers are in test_accelerate.py).
-SMALL = dict(nodes=2, restarts=4, seed=3, max_iter=60, tol=-1.0, accelerate="none")
+SMALL = dict(nodes=2, restarts=4, seed=3, max_iter=60, tol=-1.0, accelerate="none", algorithm="em")
 
 
 def tables(policy):
@@ -155,7 +155,7 @@ def test_interruption_before_any_record_propagates(monkeypatch):
 def test_checkpoints_are_written_when_due_and_refuse_other_settings(tmp_path):
     path = tmp_path / "ck.json"
     writer = Checkpointer(path, every=10)
-    solve(MODEL, nodes=2, restarts=2, seed=0, max_iter=30, tol=-1, checkpoint=writer, accelerate="none")
+    solve(MODEL, nodes=2, restarts=2, seed=0, max_iter=30, tol=-1, checkpoint=writer, accelerate="none", algorithm="em")
     # Per restart: after iterations 10, 20, 30 and at its end; then once more at the end.
     assert writer.writes == 2 * (3 + 1) + 1
     doc = json.loads(path.read_text())
@@ -164,10 +164,10 @@ def test_checkpoints_are_written_when_due_and_refuse_other_settings(tmp_path):
     assert not list(tmp_path.glob(".*.tmp"))  # the temporary file was renamed
 
     with pytest.raises(CheckpointError, match="nodes 2 \\(now 3\\)"):
-        solve(MODEL, nodes=3, restarts=2, seed=0, max_iter=30, tol=-1, resume=path, accelerate="none")
+        solve(MODEL, nodes=3, restarts=2, seed=0, max_iter=30, tol=-1, resume=path, accelerate="none", algorithm="em")
     with pytest.raises(CheckpointError, match="another model"):
         solve(dp.models.broadcast_channel(), nodes=2, restarts=2, seed=0, max_iter=30, tol=-1, resume=path,
-              accelerate="none")
+              accelerate="none", algorithm="em")
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "decpomdp-checkpoint/1", "settings": {}}')
     with pytest.raises(CheckpointError, match="malformed"):
@@ -220,7 +220,7 @@ def test_interrupted_parallel_solve_resumes_to_the_sequential_result(tmp_path):
 def test_eight_restarts_on_a_dask_local_cluster_give_the_sequential_result():
     distributed = pytest.importorskip("distributed", reason="dask[distributed] is not installed "
                                                             "(pip install 'decpomdp[distributed]')")
-    settings = dict(nodes=2, restarts=8, seed=1, max_iter=25, tol=-1.0, accelerate="none")
+    settings = dict(nodes=2, restarts=8, seed=1, max_iter=25, tol=-1.0, accelerate="none", algorithm="em")
     sequential = solve(MODEL, **settings)
     seen = []
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
@@ -314,7 +314,7 @@ def test_resume_on_the_sparse_path_keeps_the_anchor_and_the_trajectory(problems,
 
     model = dp.load(problems / "boxPushingUAI07.dpomdp", discount=0.9)
     assert dp.plan(model, dp.random_policy(model, 2, seed=0)).name == "sparse" and ANCHOR_EVERY == 25
-    settings = dict(nodes=2, restarts=1, seed=5, max_iter=60, tol=-1.0, accelerate="none")
+    settings = dict(nodes=2, restarts=1, seed=5, max_iter=60, tol=-1.0, accelerate="none", algorithm="em")
     full = solve(model, **settings)
     path = tmp_path / "ck.json"
     first = solve(model, **settings, callback=CtrlC(0, 37), checkpoint=path, checkpoint_every=10)
@@ -359,7 +359,7 @@ def test_workers_give_the_sequential_policy_bit_for_bit_on_box_pushing(problems)
     table from the file had given the 14th digit away)."""
     model = dp.load(problems / "boxPushingUAI07.dpomdp", discount=0.9)
     for accelerate in ("none", "squarem"):
-        fields = dict(nodes=2, restarts=2, seed=0, max_iter=60, tol=-1.0, accelerate=accelerate)
+        fields = dict(nodes=2, restarts=2, seed=0, max_iter=60, tol=-1.0, accelerate=accelerate, algorithm="em")
         here, there = solve(model, **fields), solve(model, **fields, workers=2)
         for a, b in zip(here.runs, there.runs):
             assert [h.likelihood for h in a.history] == [h.likelihood for h in b.history]

@@ -102,7 +102,7 @@ def test_a_grown_controller_has_the_value_of_the_original_until_the_new_node_cha
 
 def test_the_improve_algorithm_returns_at_least_em_and_says_what_ran():
     m = dp.models.dectiger()
-    plain = dp.solve(m, nodes=3, restarts=2, seed=1, max_iter=200)
+    plain = dp.solve(m, nodes=3, restarts=2, seed=1, max_iter=200, algorithm="em")
     better = dp.solve(m, nodes=3, restarts=2, seed=1, max_iter=200, algorithm="improve")
     for a, b in zip(plain.runs, better.runs):
         assert b.value >= a.value - 1e-12

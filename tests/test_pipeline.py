@@ -34,17 +34,20 @@ def random_model(rng, n_agents, states=3, actions=2, observations=2):
 def test_the_schedule_takes_turns(problems):
     m = dp.models.dectiger()
     kinds = [pipeline.start_kind(m, Settings(algorithm="pipeline"), k)[0] for k in range(9)]
-    assert kinds == ["periodic", "mealy", "periodic", "periodic", "open-loop", "periodic", "periodic", "moore",
-                     "periodic"]
+    assert kinds == ["moore", "periodic", "mealy", "periodic", "periodic", "open-loop", "periodic", "periodic",
+                     "moore"]
+    # Above two agents every other restart is EM's (with its sweeps).
+    many = [pipeline.start_kind(dp.models.get("dectiger:3"), Settings(algorithm="pipeline"), k)[0] for k in range(4)]
+    assert many == ["moore", "periodic", "moore", "open-loop"]
     # A 1-node Mealy controller on Mars is 256 x 9^2 interface entries: not cheap, a periodic start instead.
     mars = dp.load(problems / "Mars.dpomdp", discount=0.9)
-    assert pipeline.start_kind(mars, Settings(), 1) == pipeline.FALLBACK
+    assert pipeline.start_kind(mars, Settings(), 2) == pipeline.FALLBACK
 
 
-def test_dectiger_restart_0_passes_13_and_reports_the_exact_value():
+def test_dectiger_restart_1_passes_13_and_reports_the_exact_value():
     m = dp.models.dectiger().with_discount(0.9)
     s = Settings(algorithm="pipeline", max_iter=300)
-    r = run_restart(m, 0, None, s, time.perf_counter())
+    r = run_restart(m, 1, None, s, time.perf_counter())
     assert r.value == pytest.approx(13.4486, abs=1e-3)  # always listening: -20; Peri: 13.45
     assert abs(r.value - dp.evaluate(m, r.policy)) <= 1e-9
     assert abs(r.value - reference_value(m, r.policy)) <= 1e-9
@@ -52,10 +55,10 @@ def test_dectiger_restart_0_passes_13_and_reports_the_exact_value():
     assert {h.phase for h in r.history} <= {"mbdp", "em", "polish", "sweep"}
 
 
-def test_restart_1_is_recycling_s_one_node_mealy_controller():
+def test_restart_2_is_recycling_s_one_node_mealy_controller():
     m = dp.models.get("recycling").with_discount(0.9)
-    s = Settings(algorithm="pipeline", max_iter=500)
-    values = [run_restart(m, k, None, s, time.perf_counter()) for k in (1, 9)]  # both Mealy restarts
+    s = Settings(algorithm="pipeline", max_iter=500, restarts=11)
+    values = [run_restart(m, k, None, s, time.perf_counter()) for k in (2, 10)]  # both Mealy restarts
     assert all(isinstance(c, Mealy) and c.size == 1 for r in values for c in r.policy.controllers)
     assert max(r.value for r in values) == pytest.approx(31.929, abs=1e-3)
 
@@ -64,7 +67,7 @@ def test_an_mbdp_controller_kept_as_it_is_reports_evaluate_s_value(monkeypatch):
     monkeypatch.setattr(pipeline, "CHEAP", 0)  # no EM: the MBDP controller is the result
     for spec in ("broadcast", "meeting", "dectiger:3"):
         m = dp.models.get(spec).with_discount(0.9)
-        r = run_restart(m, 0, None, Settings(algorithm="pipeline"), time.perf_counter())
+        r = run_restart(m, 1, None, Settings(algorithm="pipeline"), time.perf_counter())
         assert r.stopped == "mbdp" and [h.phase for h in r.history] == ["mbdp"]
         assert abs(r.value - dp.evaluate(m, r.policy)) <= 1e-9, spec
 
@@ -168,3 +171,31 @@ def test_draw_policy_draws_mealy_and_refuses_other_controllers(tmp_path):
 
     with pytest.raises(TypeError, match="agent 1: cannot draw a Other controller"):
         policy_dot(type("P", (), {"controllers": [Other()]})(), None)
+
+
+def test_restart_0_is_em_s_restart_0_with_sweeps_so_one_restart_never_ends_below_em():
+    m = dp.models.recycling_robots()
+    em = dp.solve(m, nodes=2, restarts=1, seed=0, algorithm="em")
+    pipe = dp.solve(m, nodes=2, restarts=1, seed=0)  # the default: the pipeline
+    assert Settings().algorithm == "pipeline"
+    assert pipe.value >= em.value - 1e-12 and round(em.value, 3) == 31.496
+
+
+def test_the_pipeline_resumes_and_runs_on_workers_to_the_sequential_result(tmp_path):
+    m = dp.models.dectiger()
+    fields = dict(nodes=2, restarts=3, seed=0, max_iter=60)
+    reference = dp.solve(m, **fields)
+    path = tmp_path / "ck.json"
+
+    def ctrl_c(k, record, policy):
+        if (k, record.iteration) == (1, 3):
+            raise KeyboardInterrupt
+
+    first = dp.solve(m, **fields, callback=ctrl_c, checkpoint=path)
+    assert first.interrupted
+    again = dp.em.resume(m, path)
+    assert [r.value for r in again.runs] == [r.value for r in reference.runs]
+    assert [len(r.history) for r in again.runs] == [len(r.history) for r in reference.runs]
+    there = dp.solve(m, **fields, workers=2)
+    assert [r.value for r in there.runs] == [r.value for r in reference.runs]
+    assert reference.value > dp.solve(m, **fields, algorithm="em").value + 10  # EM: -20, always listening

@@ -366,7 +366,7 @@ def test_recycling_robots_reach_the_papers_value_with_two_nodes():
     m = dp.models.recycling_robots()
     assert m.discount == 0.9
     for accelerate in ("none", "squarem"):  # plain EM: about 1,000 iterations; SQUAREM: about 30 records
-        r = dp.solve(m, nodes=2, restarts=1, seed=0, accelerate=accelerate)
+        r = dp.solve(m, nodes=2, restarts=1, seed=0, accelerate=accelerate, algorithm="em")
         assert r.runs[0].stopped == "tolerance"
         assert round(r.value, 3) == 31.496
     assert r.value == pytest.approx(reference_value(m, r.policy), abs=1e-9)

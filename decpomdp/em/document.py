@@ -160,7 +160,7 @@ def result_runs(result) -> list:
     Examples
     --------
     >>> import decpomdp as dp
-    >>> r = dp.solve(dp.models.dectiger(), nodes=2, restarts=2, max_iter=5)
+    >>> r = dp.solve(dp.models.dectiger(), nodes=2, restarts=2, max_iter=5, algorithm="em")
     >>> runs = result_runs(r)
     >>> len(runs), runs[0]["value"].shape, sum(run["best"] for run in runs)
     (2, (6,), 1)

@@ -3,7 +3,7 @@
 EM from random policies stops at local optima far below the best known
 values (Dec-Tiger's always-listen, box pushing's 60 of 224).  The pipeline
 (``Settings.algorithm == "pipeline"``) gives restart ``k`` one of the starts
-of :data:`SCHEDULE`, in turn (restart ``k`` takes ``SCHEDULE[k % len(SCHEDULE)]``,
+of :data:`SCHEDULE` (:data:`SCHEDULE_MANY` above two agents), in turn (restart ``k`` takes ``SCHEDULE[k % len(SCHEDULE)]``,
 its random draws from restart ``k``'s seed, so a restart's result depends
 only on the settings and ``k``, wherever it runs):
 
@@ -49,8 +49,18 @@ from .run import run_em
 #: Restart k's start: SCHEDULE[k % len(SCHEDULE)] (see the module notes).  Measured (gamma 0.9):
 #: 3 x 3 gives Dec-Tiger 13.45 after EM and polish, 5 x 3 box pushing 199.8, 3 x 5 Mars 24.4, a
 #: 1-node Mealy controller recycling 31.929 (benchmarks/results/quality.md).
-SCHEDULE = (("periodic", 3, 0), ("mealy", 1), ("periodic", 5, 0), ("periodic", 3, 2), ("open-loop",),
-            ("periodic", 4, 0), ("periodic", 3, 1), ("moore", 0))
+#: Restart 0 is the ``moore`` one, EM's restart 0 with its sweeps: a solve never ends below plain
+#: EM's first restart, even with one restart (recycling with 2 nodes: periodic 3 x 2 alone gives 26.3,
+#: EM 31.496).
+SCHEDULE = (("moore", 0), ("periodic", 3, 0), ("mealy", 1), ("periodic", 5, 0), ("periodic", 3, 2),
+            ("open-loop",), ("periodic", 4, 0), ("periodic", 3, 1))
+
+#: Models of more than two agents: every other restart is the ``moore`` one.  MBDP's joint trees
+#: (width ** agents) force narrow layers there and EM from random starts finds the sensor networks'
+#: best values: at 60 s the schedule above gave the 5-agent 5P network 344.5 where EM reached 366.3.
+#: Restart k's ``moore`` start is EM's restart k's, so those restarts never end below EM's.
+SCHEDULE_MANY = (("moore", 0), ("periodic", 3, 0), ("moore", 0), ("open-loop",), ("moore", 0), ("mealy", 1),
+                 ("moore", 0), ("periodic", 4, 0))
 
 #: A Mealy start whose EM is not cheap is replaced by this periodic start.
 FALLBACK = ("periodic", 4, 1)
@@ -91,10 +101,11 @@ def start_kind(model, settings, k: int) -> tuple:
     --------
     >>> import decpomdp as dp
     >>> from decpomdp.em import Settings
-    >>> [start_kind(dp.models.dectiger(), Settings(), k)[0] for k in range(3)]
-    ['periodic', 'mealy', 'periodic']
+    >>> [start_kind(dp.models.dectiger(), Settings(), k)[0] for k in range(4)]
+    ['moore', 'periodic', 'mealy', 'periodic']
     """
-    kind = SCHEDULE[k % len(SCHEDULE)]
+    schedule = SCHEDULE if model.n_agents <= 2 else SCHEDULE_MANY
+    kind = schedule[k % len(schedule)]
     if kind[0] == "mealy":
         sizes = [kind[1] * (a.observation.size + 1) for a in model.agents]
         if _interface(model, sizes) > CHEAP:
@@ -139,7 +150,7 @@ def pipeline_restart(model, k: int, state, settings, start_time: float, callback
     >>> from decpomdp.em import Settings
     >>> m = dp.models.dectiger(); s = Settings(algorithm="pipeline", max_iter=300)
     >>> from decpomdp.em.restarts import run_restart
-    >>> r = run_restart(m, 0, None, s, time.perf_counter())
+    >>> r = run_restart(m, 1, None, s, time.perf_counter())
     >>> round(r.value, 2), abs(r.value - dp.evaluate(m, r.policy)) < 1e-9, r.history[0].phase
     (13.45, True, 'mbdp')
     """

@@ -128,7 +128,9 @@ class Settings:
         polished by deterministic improvement sweeps (:mod:`decpomdp.em.improve`),
         never to a lower value; ``"pipeline"``: the restarts take turns among
         MBDP periodic starts, Mealy, open-loop and random Moore starts, each
-        with EM and sweeps where they are cheap (:mod:`decpomdp.em.pipeline`).
+        with EM and sweeps where they are cheap (:mod:`decpomdp.em.pipeline`);
+        the default, as it reached every two-agent target of
+        ``benchmarks/results/quality.md`` that plain EM missed.
     accelerate : str
         The accelerator of the EM map (:mod:`decpomdp.em.accelerate`):
         ``"squarem"`` (10-30 times fewer E-steps to the same likelihood on
@@ -166,7 +168,7 @@ class Settings:
     method: str = "auto"
     discount: object = None
     accelerate: str = "squarem"
-    algorithm: str = "em"
+    algorithm: str = "pipeline"
     clusters: object = None
     episodes: int = 20000
 

@@ -27,9 +27,23 @@ dbn = draw_dbn(model, size=(700, 420))
 # At most 1000 iterations per restart so the page builds in seconds (the
 # paper's experiment runs to convergence).  Most starts end in the "always
 # listen" optimum at -20; one of these ten escapes it: restarts matter here.
-result = dp.solve(model, nodes=4, restarts=10, seed=0, max_iter=1000)
-print(f"best value {result.value:.3f} after {len(result.history)} iterations of the best restart")
-print("values of the restarts:", [round(run.value, 3) for run in result.runs])
+em = dp.solve(model, nodes=4, restarts=10, seed=0, max_iter=1000, algorithm="em")
+print(f"plain EM: best value {em.value:.3f} after {len(em.history)} iterations of the best restart")
+print("values of the restarts:", [round(run.value, 3) for run in em.runs])
+
+# %%
+# The default algorithm, the pipeline
+# ------------------------------------
+# Restarts take turns among starts EM cannot reach from random policies.
+# Restart 0 is EM's own restart 0 (3 nodes) polished by greedy sweeps: here it
+# ends at -150, both agents opening the same door blindly, where no single
+# agent's change helps.  Restart 1 is a periodic controller from a point-based
+# finite-horizon search (MBDP) improved by EM and the sweeps: 13.449, the best
+# known value (Peri: 13.45).  Then come a one-node Mealy controller, the best
+# open-loop policy, other periodic shapes, ...
+result = dp.solve(model, nodes=3, restarts=2, seed=0, max_iter=300)
+print(f"pipeline: best value {result.value:.3f}; restarts {[round(run.value, 3) for run in result.runs]}; "
+      f"controller sizes {[c.size for c in result.policy.controllers]}")
 
 # %%
 # Exact evaluation and a Monte Carlo check agree:

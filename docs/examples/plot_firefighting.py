@@ -27,7 +27,7 @@ print(dp.plan(model, start))
 # A short solve: one restart, 35 iterations (the benchmark runs 50 at 5 to 50
 # agents, ``benchmarks/factored.py``).  ``episodes`` sets the Monte Carlo
 # estimate of the best policy's value.
-result = dp.solve(model, nodes=2, restarts=1, max_iter=35, seed=0, episodes=3000)
+result = dp.solve(model, nodes=2, restarts=1, max_iter=35, seed=0, episodes=3000, algorithm="em")
 e = result.estimate
 print(f"approximate value {result.value:.3f} (exact: {result.exact}); "
       f"simulated {e.mean:.3f} +- {1.96 * e.stderr:.3f}")

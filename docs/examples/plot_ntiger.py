@@ -20,7 +20,7 @@ values, seconds = [], []
 for n in sizes:
     model = dp.models.get(f"dectiger:{n}")
     t0 = time.perf_counter()
-    result = dp.solve(model, nodes=2, restarts=2, seed=0, max_iter=40)
+    result = dp.solve(model, nodes=2, restarts=2, seed=0, max_iter=40, algorithm="em")
     seconds.append(time.perf_counter() - t0)
     values.append(result.value)
     print(f"N = {n}: value {result.value:8.3f}, {seconds[-1]:.2f} s, engine {dp.plan(model, result.policy).name}")

@@ -25,7 +25,7 @@ for title, spec in problems.items():
     model = dp.models.get(spec, discount=0.9)
     for nodes in sizes:
         t0 = time.perf_counter()
-        result = dp.solve(model, nodes=nodes, restarts=3, seed=0, max_iter=150)
+        result = dp.solve(model, nodes=nodes, restarts=3, seed=0, max_iter=150, algorithm="em")
         values = [run.value for run in result.runs]
         rows[title, nodes] = (max(values), float(np.mean(values)), time.perf_counter() - t0)
 

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import decpomdp as dp
 
 model = dp.models.get("recycling")
-result = dp.solve(model, nodes=2, restarts=2, seed=0, max_iter=200)
+result = dp.solve(model, nodes=2, restarts=2, seed=0, max_iter=200, algorithm="em")
 
 folder = Path(tempfile.mkdtemp())
 path = folder / "policy.json"

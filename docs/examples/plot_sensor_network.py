@@ -23,7 +23,7 @@ print(dp.plan(model, dp.random_policy(model, nodes=2, seed=0)))
 # %%
 # EM on all 50 agents at once: two short restarts.
 t0 = time.perf_counter()
-result = dp.solve(model, nodes=2, restarts=2, seed=0, max_iter=25)
+result = dp.solve(model, nodes=2, restarts=2, seed=0, max_iter=25, algorithm="em")
 print(f"value {result.value:.2f} in {time.perf_counter() - t0:.1f} s "
       f"({sum(len(run.history) for run in result.runs)} iterations in all)")
 
