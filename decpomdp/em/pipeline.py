@@ -69,6 +69,11 @@ FALLBACK = ("periodic", 4, 1)
 #: most this; above it an E-step of the exact engines takes seconds (box pushing with 15 nodes: 20 s).
 CHEAP = 5000
 
+#: Rounds of periodic point-based improvement of each MBDP start (the search keeps the best
+#: controller it meets, so more rounds never lower it).  Mars rovers, 3 layers of 5 nodes, seed 0:
+#: 23.92 after 2 rounds (the search's default), 24.40 after 4, in about 21 s.
+PERIODIC_ROUNDS = 4
+
 #: The smoothing of an MBDP start for EM (a deterministic controller is a fixed point of EM).
 EPSILON = 0.05
 
@@ -173,7 +178,7 @@ def pipeline_restart(model, k: int, state, settings, start_time: float, callback
     while width > 1 and width ** model.n_agents > MAX_JOINT_TREES:
         width -= 1
     try:
-        search = mbdp_search(model, layers, width, seed=rng, discount=settings.discount)
+        search = mbdp_search(model, layers, width, seed=rng, discount=settings.discount, rounds=PERIODIC_ROUNDS)
     except ValueError:  # the flat joint tables do not fit (ResourceError) or too many agents
         return moore(improve)
     history: list = []
