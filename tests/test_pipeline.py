@@ -199,3 +199,20 @@ def test_the_pipeline_resumes_and_runs_on_workers_to_the_sequential_result(tmp_p
     there = dp.solve(m, **fields, workers=2)
     assert [r.value for r in there.runs] == [r.value for r in reference.runs]
     assert reference.value > dp.solve(m, **fields, algorithm="em").value + 10  # EM: -20, always listening
+
+
+@pytest.mark.parametrize("name,cap", [("meeting", 3), ("recycling", 2), ("meeting", (2, 1))])
+def test_growth_adds_nodes_up_to_the_cap_only_where_the_exact_value_rises(name, cap):
+    from decpomdp.em.pipeline import _open_loop_result, grow_run, open_loop
+    m = dp.models.get(name).with_discount(0.9)
+    s = Settings(nodes=cap)
+    p, v = open_loop(m)
+    r = grow_run(m, _open_loop_result(m, 0, s, p, v, time.perf_counter()), s, time.perf_counter())
+    caps = [cap] * 2 if isinstance(cap, int) else list(cap)
+    sizes = [c.size for c in r.policy.controllers]
+    assert all(1 <= n <= c for n, c in zip(sizes, caps)) and sum(sizes) > 2
+    values = [h.value for h in r.history]
+    assert values == sorted(values) and values[-1] > v + 1e-6  # every accepted change raised the value
+    assert {h.phase for h in r.history[1:]} <= {"grow", "sweep"} and r.history[1].phase == "grow"
+    assert r.value == pytest.approx(dp.evaluate(m, r.policy), abs=1e-9)
+    assert r.value == pytest.approx(reference_value(m, r.policy), abs=1e-9)

@@ -19,7 +19,8 @@ only on the settings and ``k``, wherever it runs):
   the periodic start ``FALLBACK`` instead;
 * ``("open-loop",)``: the best one-node policy (every joint action, up to
   :data:`OPEN_LOOP_ENUMERATION` of them; beyond, coordinate ascent by the
-  sweeps), then sweeps;
+  sweeps), then sweeps, then controller growth up to ``Settings.nodes``
+  nodes per agent, kept only where the exact value rises (:func:`grow_run`);
 * ``("moore", 0)``: the ``improve`` algorithm's restart: EM from a random
   Moore FSC of ``Settings.nodes`` nodes, polish and sweeps.
 
@@ -41,7 +42,7 @@ import numpy as np
 
 from ..controllers import FSC, JointPolicy, Mealy, periodic_from_choices, random_policy
 from ..inference import evaluate, plan, reward_scale
-from .improve import Improver
+from .improve import Grower, Improver
 from .mbdp import mbdp_search
 from .results import Record, RunResult, RunState
 from .run import run_em
@@ -243,15 +244,80 @@ def open_loop(model, discount=None, method: str = "auto") -> tuple:
     return policy, value
 
 
-def _open_loop(model, k, settings, start_time, callback, deadline, improve_run) -> RunResult:
-    """The open-loop restart: the best one-node policy, then the sweeps."""
-    policy, value = open_loop(model, settings.discount, settings.method)
+def grow_run(model, run: RunResult, settings, start_time: float, deadline=None, callback=None) -> RunResult:
+    """``run`` continued by controller growth: while the exact value rises, each agent's Moore FSC
+    gets the node :meth:`decpomdp.em.improve.Grower.grow` proposes (a copy of the node behind its
+    most used edge, with its greedy action and successors), up to ``Settings.nodes`` nodes (the
+    cap), with sweeps after every round; each accepted change is a record (phase ``"grow"`` or
+    ``"sweep"``).  The sizes reached are the returned policy's.
+
+    Examples
+    --------
+    >>> import time, decpomdp as dp
+    >>> from decpomdp.em import Settings
+    >>> m = dp.models.get("meeting"); s = Settings(nodes=3)
+    >>> p, v = open_loop(m)
+    >>> r = grow_run(m, _open_loop_result(m, 0, s, p, v, time.perf_counter()), s, time.perf_counter())
+    >>> round(v, 3), round(r.value, 3), [c.size for c in r.policy.controllers], r.history[1].phase
+    (3.405, 6.36, [3, 3], 'grow')
+    >>> abs(r.value - dp.evaluate(m, r.policy)) < 1e-9
+    True
+    """
+    scale = reward_scale(model, settings.discount)
+    grower = Grower(model, settings.discount, settings.method)
+    grower.deadline = deadline
+    caps = [settings.nodes] * model.n_agents if isinstance(settings.nodes, int) else list(settings.nodes)
+    history = list(run.history)
+    e_steps = run.history[-1].e_steps if run.history else 0
+    m_steps = run.history[-1].m_steps if run.history else 0
+
+    def record(policy, value, phase):
+        nonlocal e_steps
+        e_steps += grower.evaluations
+        grower.evaluations = 0
+        r = Record(len(history), scale.likelihood(value), value, time.perf_counter() - start_time, e_steps, m_steps,
+                   phase)
+        history.append(r)
+        if callback is not None:
+            callback(r, policy)
+
+    policy, value = run.policy, run.value
+    while not grower.late():
+        grew = False
+        for agent in range(model.n_agents):
+            policy, value, changed = grower.grow(policy, value, agent, caps[agent])
+            if changed:
+                grew = True
+                record(policy, value, "grow")
+            if grower.late():
+                break
+        if not grew:
+            break
+        policy, value, _ = grower.sweep(policy, value, callback=lambda p, v: record(p, v, "sweep"))
+    if len(history) == len(run.history):
+        return run
+    stopped = "time_limit" if grower.late() else "grown"
+    return RunResult(policy, value, history[-1].likelihood, history, False, stopped, run.seed, False,
+                     RunState(len(history), None, history, policy, len(history) - 1, stopped), run.restart)
+
+
+def _open_loop_result(model, k, settings, policy, value, start_time, callback=None) -> RunResult:
     scale = reward_scale(model, settings.discount)
     history = [_record([], value, scale.likelihood(value), time.perf_counter() - start_time, "open-loop")]
     if callback is not None:
         callback(history[0], policy)
-    run = RunResult(policy, value, history[0].likelihood, history, False, "open-loop", (settings.seed, k), False,
-                    RunState(1, None, history, policy, 0, "open-loop"), k)
+    return RunResult(policy, value, history[0].likelihood, history, False, "open-loop", (settings.seed, k), False,
+                     RunState(1, None, history, policy, 0, "open-loop"), k)
+
+
+def _open_loop(model, k, settings, start_time, callback, deadline, improve_run) -> RunResult:
+    """The open-loop restart: the best one-node policy, the sweeps, then growth up to
+    ``Settings.nodes`` nodes (:func:`grow_run`)."""
+    policy, value = open_loop(model, settings.discount, settings.method)
+    run = _open_loop_result(model, k, settings, policy, value, start_time, callback)
     if deadline is not None and time.perf_counter() >= deadline:
         return run
-    return improve_run(model, run, settings, start_time, deadline, callback)
+    run = improve_run(model, run, settings, start_time, deadline, callback)
+    if deadline is not None and time.perf_counter() >= deadline:
+        return run
+    return grow_run(model, run, settings, start_time, deadline, callback)
