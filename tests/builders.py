@@ -4,6 +4,7 @@ import numpy as np
 
 from decpomdp.controllers import Controller
 from decpomdp.dbn import Factor
+from decpomdp.models.flat import from_joint_tables, make_agents
 
 
 def factored_node_controller(rng, actions, observations):
@@ -27,3 +28,14 @@ def assert_counts_close(actual, expected, atol=1e-10):
         assert set(a) == set(b), (i, sorted(a), sorted(b))
         for name in b:
             np.testing.assert_allclose(a[name], b[name], rtol=0, atol=atol, err_msg=f"agent {i} table {name}")
+
+
+def random_flat_model(rng, n_agents=3, states=3, actions=2, observations=2):
+    """A random flat model: Dirichlet transitions, joint observations and start, normal rewards, gamma 0.9."""
+    agents = make_agents([actions] * n_agents, [observations] * n_agents)
+    A = (actions,) * n_agents
+    T = rng.dirichlet(np.ones(states), size=(states,) + A)
+    O = rng.dirichlet(np.ones(observations ** n_agents), size=A + (states,)).reshape(
+        A + (states,) + (observations,) * n_agents)
+    return from_joint_tables("random", states, agents, rng.dirichlet(np.ones(states)), T, O,
+                             rng.normal(size=(states,) + A), discount=0.9)

@@ -10,8 +10,7 @@ import decpomdp as dp
 from decpomdp.em import Settings, load_checkpoint, m_step, resume, run_em, solve
 from decpomdp.em.accelerate import project
 from decpomdp.inference import plan, reward_scale
-from decpomdp.models.flat import from_joint_tables, make_agents
-from builders import factored_node_controller
+from builders import random_flat_model as random_model, factored_node_controller
 
 
 def tables(policy):
@@ -79,14 +78,6 @@ def test_squarem_works_for_any_controller_structure(kind):
             dp.Factor(t.data, t.inds, children=t.children)
 
 
-def random_model(rng, n_agents=3, states=3, actions=2, observations=2):
-    agents = make_agents([actions] * n_agents, [observations] * n_agents)
-    A = (actions,) * n_agents
-    T = rng.dirichlet(np.ones(states), size=(states,) + A)
-    O = rng.dirichlet(np.ones(observations ** n_agents), size=A + (states,)).reshape(
-        A + (states,) + (observations,) * n_agents)
-    return from_joint_tables("random", states, agents, rng.dirichlet(np.ones(states)), T, O,
-                             rng.normal(size=(states,) + A), discount=0.9)
 
 
 @settings(max_examples=15, deadline=None)

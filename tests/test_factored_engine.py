@@ -21,7 +21,6 @@ import pytest
 
 import decpomdp as dp
 from decpomdp.cli import main
-from decpomdp.controllers import FSC, JointPolicy
 from decpomdp.em import m_step
 from decpomdp.inference import reward_scale
 from decpomdp.inference.engines.factored import EXACT_LIMIT, FactoredEngine, forward_steps

@@ -9,21 +9,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import decpomdp as dp
+from builders import random_flat_model as random_model
 from decpomdp import cli
-from decpomdp.em import run_em
 from decpomdp.em.improve import Grower, Improver, grown, polish, round_policy
 from decpomdp.inference import reference_value, reward_scale
-from decpomdp.models.flat import from_joint_tables, make_agents
 
 
-def random_model(rng, n_agents, states=3, actions=2, observations=2):
-    agents = make_agents([actions] * n_agents, [observations] * n_agents)
-    A = (actions,) * n_agents
-    T = rng.dirichlet(np.ones(states), size=(states,) + A)
-    O = rng.dirichlet(np.ones(observations ** n_agents), size=A + (states,)).reshape(
-        A + (states,) + (observations,) * n_agents)
-    return from_joint_tables("random", states, agents, rng.dirichlet(np.ones(states)), T, O,
-                             rng.normal(size=(states,) + A), discount=0.9)
 
 
 @settings(max_examples=25, deadline=None)

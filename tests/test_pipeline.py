@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import decpomdp as dp
+from builders import random_flat_model as random_model
 from decpomdp import cli
 from decpomdp.controllers import FSC, Mealy
 from decpomdp.draw import draw_policy, policy_dot
@@ -18,17 +19,8 @@ from decpomdp.em.mbdp import mbdp_search
 from decpomdp.em.restarts import run_restart
 from decpomdp.inference import reference_value
 from decpomdp.controllers import JointPolicy
-from decpomdp.models.flat import from_joint_tables, make_agents
 
 
-def random_model(rng, n_agents, states=3, actions=2, observations=2):
-    agents = make_agents([actions] * n_agents, [observations] * n_agents)
-    A = (actions,) * n_agents
-    T = rng.dirichlet(np.ones(states), size=(states,) + A)
-    O = rng.dirichlet(np.ones(observations ** n_agents), size=A + (states,)).reshape(
-        A + (states,) + (observations,) * n_agents)
-    return from_joint_tables("random", states, agents, rng.dirichlet(np.ones(states)), T, O,
-                             rng.normal(size=(states,) + A), discount=0.9)
 
 
 def test_the_schedule_takes_turns(problems):
