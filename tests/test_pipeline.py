@@ -208,3 +208,27 @@ def test_growth_adds_nodes_up_to_the_cap_only_where_the_exact_value_rises(name, 
     assert {h.phase for h in r.history[1:]} <= {"grow", "sweep"} and r.history[1].phase == "grow"
     assert r.value == pytest.approx(dp.evaluate(m, r.policy), abs=1e-9)
     assert r.value == pytest.approx(reference_value(m, r.policy), abs=1e-9)
+
+
+def test_a_cut_outside_em_keeps_the_best_policy_its_records_reached(tmp_path):
+    """Ctrl-C at a sweep record (outside EM's own handler): the restart returns the best policy
+    reported so far, with `decpomdp evaluate`'s value, and a resume reruns it to the full result."""
+    m = dp.models.dectiger()
+    fields = dict(nodes=2, restarts=2, seed=0, max_iter=60)
+    full = dp.solve(m, **fields)
+    phases = [h.phase for h in full.runs[0].history]
+    assert "sweep" in phases or "polish" in phases
+    seen = []
+
+    def ctrl_c_at_a_sweep(k, record, policy):
+        seen.append((k, record.value))
+        if record.phase in ("polish", "sweep"):
+            raise KeyboardInterrupt
+
+    path = tmp_path / "ck.json"
+    cut = dp.solve(m, **fields, callback=ctrl_c_at_a_sweep, checkpoint=path)
+    assert cut.interrupted and cut.runs[0].stopped == "interrupted"
+    assert cut.value == pytest.approx(max(v for k, v in seen if k == 0), abs=1e-9)
+    assert cut.value == pytest.approx(dp.evaluate(m, cut.policy), abs=1e-12)
+    again = dp.em.resume(m, path)
+    assert [r.value for r in again.runs] == [r.value for r in full.runs]

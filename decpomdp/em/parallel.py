@@ -276,9 +276,11 @@ def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=N
         for f in done:
             try:
                 run = backend.result(f)
-            except Exception:
+            except (Exception, KeyboardInterrupt):
                 # While stopping, a worker that died (e.g. hit by the terminal's
-                # Ctrl-C before it could ignore it) loses only its own restart.
+                # Ctrl-C before it could ignore it) loses only its own restart; so
+                # does one stopped outside EM (the pipeline's MBDP record, its sweeps),
+                # whose KeyboardInterrupt comes back as the task's exception.
                 if not stopping:
                     raise
                 continue

@@ -68,11 +68,37 @@ def run_restart(model, k: int, state, settings, start_time: float, callback=None
     >>> run_restart(m, 1, None, s, time.perf_counter()).seed
     (0, 1)
     """
-    if settings.algorithm == "pipeline":
-        return pipeline_restart(
-            model, k, state, settings, start_time, callback, on_state, deadline,
-            child=restart_seeds(settings.seed, settings.restarts)[k], improve_run=improve_run,
-            moore=lambda s: run_restart(model, k, state, s, start_time, callback, on_state, deadline))
+    if settings.algorithm == "em":
+        return _em_restart(model, k, state, settings, start_time, callback, on_state, deadline)
+    # The improve and pipeline restarts have phases outside EM's own Ctrl-C handler
+    # (MBDP, sweeps, growth): one cut there returns the best policy its records reached.
+    best: dict = {}
+    records: list = []
+
+    def tracked(record, policy):
+        records.append(record)
+        if policy is not None and ("value" not in best or record.value > best["value"]):
+            best.update(value=record.value, policy=policy)
+        return callback(record, policy) if callback is not None else False
+
+    try:
+        if settings.algorithm == "pipeline":
+            return pipeline_restart(
+                model, k, state, settings, start_time, tracked, on_state, deadline,
+                child=restart_seeds(settings.seed, settings.restarts)[k], improve_run=improve_run,
+                moore=lambda s: _em_restart(model, k, state, s, start_time, tracked, on_state, deadline))
+        return _em_restart(model, k, state, settings, start_time, tracked, on_state, deadline)
+    except KeyboardInterrupt:
+        if "policy" not in best:
+            raise
+        # Re-evaluated so the value is decpomdp evaluate's; no state: a resume reruns the restart.
+        value = evaluate(model, best["policy"], settings.discount)
+        return RunResult(best["policy"], value, reward_scale(model, settings.discount).likelihood(value),
+                         records, False, "interrupted", (settings.seed, k), True, None, k)
+
+
+def _em_restart(model, k: int, state, settings, start_time, callback, on_state, deadline) -> RunResult:
+    """EM from restart ``k``'s start (or on from ``state``), then, for ``"improve"``, the sweeps."""
     start = None if state is not None else start_policy(model, settings.nodes, settings.seed, k, settings.restarts)
     run = run_em(model, start, settings, callback=callback, state=state, on_state=on_state, start_time=start_time,
                  seed=(settings.seed, k), restart=k, deadline=deadline)

@@ -110,7 +110,9 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
         nonlocal interrupted
         live.pop(k, None)
         if run.stopped == "interrupted":
-            partial[k], cut[k] = run.state, run
+            cut[k] = run
+            if run.state is not None:  # None: cut outside EM, a resume reruns the restart
+                partial[k] = run.state
             interrupted = True
             return True
         finished[k] = run
