@@ -232,3 +232,14 @@ def test_a_cut_outside_em_keeps_the_best_policy_its_records_reached(tmp_path):
     assert cut.value == pytest.approx(dp.evaluate(m, cut.policy), abs=1e-12)
     again = dp.em.resume(m, path)
     assert [r.value for r in again.runs] == [r.value for r in full.runs]
+
+
+def test_the_result_file_reports_the_sizes_reached(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert cli.main(["solve", "dectiger", "--nodes", "2", "--restarts", "2", "--max-iter", "100", "--out", str(out),
+                     "--quiet"]) == 0
+    doc = json.loads(out.read_text())
+    policy = dp.JointPolicy.load(out)
+    assert doc["sizes"] == [c.size for c in policy.controllers] and doc["nodes"] == 2
+    assert [r["sizes"] for r in doc["restarts"]][0] == [2, 2]  # restart 0: EM's, 2 nodes
+    assert doc["restarts"][1]["sizes"][0] % 2 == 0 and doc["restarts"][1]["sizes"][0] > 2  # periodic 3 x 2

@@ -54,7 +54,8 @@ AGENT_TYPES = {"moore": FSC, "mealy": Mealy}
 #: Top-level keys of a policy file or result document that readers know
 #: (see :mod:`decpomdp.em.document`); others are reported with a :class:`PolicyWarning`.
 DOCUMENT_KEYS = frozenset({"format", "discount", "agents", "model", "digest", "value", "likelihood", "history",
-                           "restarts", "runs", "nodes", "seed", "interrupted", "values", "engine", "estimate"})
+                           "restarts", "runs", "nodes", "seed", "interrupted", "values", "engine", "estimate",
+                           "sizes"})
 
 #: Nesting depth of each table in the file, per agent type: ``nu[n]``, ``pi[n][a]``,
 #: ``lam[n][o][n']`` (Moore); ``nu[n]``, ``pi[n][z][a]``, ``lam[n][z][n']`` (Mealy).

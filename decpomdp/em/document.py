@@ -8,11 +8,12 @@ policies can load it) with the solve's outcome added::
      "digest": "3f5a...",            # the model's content digest (DecPOMDP.digest())
      "value": -16.51, "likelihood": 0.83,
      "history": [{"iteration": 0, "likelihood": ..., "value": ..., "seconds": ...}, ...],
-     "restarts": [{"restart": k, "value": ..., "likelihood": ..., "iterations": ..., "stopped": ...}, ...],
+     "restarts": [{"restart": k, "value": ..., "likelihood": ..., "iterations": ..., "stopped": ..., "sizes": [...]}, ...],
      "runs": [{"restart": k, "value": ..., "likelihood": ..., "iterations": ..., "stopped": ...,
                "converged": ..., "history": {"iteration": [...], "likelihood": [...],
                                              "value": [...], "seconds": [...]}}, ...],
      "nodes": 3, "seed": 0, "interrupted": false,
+     "sizes": [15, 15],              # the nodes each agent's controller reached
      "values": "exact",              # or "approximate": how "value" and "restarts" were computed
      "engine": {"name": "dense", "exact": true},   # the engine of "value" (clusters for "factored")
      "estimate": {"mean": ..., "stderr": ..., "interval": [lo, hi], "episodes": 20000,
@@ -86,7 +87,8 @@ def result_document(result, model, spec=None, settings=None) -> dict:
     ('decpomdp-fsc/1', 2, ['e_steps', 'iteration', 'likelihood', 'm_steps', 'phase', 'seconds', 'value'])
     """
     runs = [{"restart": r.restart if r.restart is not None else k, "value": r.value, "likelihood": r.likelihood,
-             "iterations": r.iterations, "stopped": r.stopped} for k, r in enumerate(result.runs)]
+             "iterations": r.iterations, "stopped": r.stopped, "sizes": controller_sizes(r.policy)}
+            for k, r in enumerate(result.runs)]
     extra = {"model": str(spec) if spec is not None else model.name, "digest": model.digest()}
     extra.update(value=result.value, likelihood=result.likelihood, history=[h.to_dict() for h in result.history],
                  restarts=runs,
@@ -99,6 +101,7 @@ def result_document(result, model, spec=None, settings=None) -> dict:
             used = plan(model, run.policy, settings.method, settings.clusters)
             summary["values"] = "exact" if used.exact else "approximate"
     extra["interrupted"] = result.interrupted
+    extra["sizes"] = controller_sizes(result.policy)  # reached: growth and periodic starts change them
     report = plan(model, result.policy)  # the engine of the reported values (decpomdp evaluate's)
     extra["values"] = "exact" if result.exact else "approximate"
     extra["engine"] = engine_document(report)
@@ -109,6 +112,18 @@ def result_document(result, model, spec=None, settings=None) -> dict:
                              "episodes": e.episodes, "horizon": e.horizon,
                              "seed": settings.seed if settings is not None else None}
     return result.policy.to_dict(model.discount, **extra)
+
+
+def controller_sizes(policy) -> list:
+    """Per agent, the number of nodes of its controller (a Mealy controller's machine nodes).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> controller_sizes(dp.random_policy(dp.models.dectiger(), [2, 3], seed=0))
+    [2, 3]
+    """
+    return [int(c.size) for c in policy.controllers]
 
 
 def engine_document(p) -> dict:
