@@ -30,7 +30,7 @@ from .controllers.joint import file_notes
 from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot, DBN_SIZE
 from .em import Checkpointer, Execution, Settings, load_checkpoint, read_result, solve, write_result
 from .em.accelerate import ACCELERATORS
-from .em.settings import ALGORITHMS
+from .em.settings import ALGORITHMS, TIME_LIMIT_RESTARTS
 from .files import check_writable
 from .inference import METHODS, plan, simulate
 from .inference.factored import parse_clusters
@@ -318,6 +318,8 @@ def _solve(args, stop) -> int:
         if not spec:
             print("decpomdp solve: MODEL is required (or --resume CHECKPOINT)", file=sys.stderr)
             return EXIT_INPUT
+        if args.time_limit is not None and "restarts" not in given:
+            given["restarts"] = TIME_LIMIT_RESTARTS  # restarts until the time is up
         settings = Settings(**given)
     # Fail now, not after hours of solving: where results go, and how often progress is shown.
     ck_path = args.checkpoint or args.resume
@@ -573,7 +575,8 @@ interruption:
                    help=f"per restart: em (EM alone, the paper's) or improve (EM, then deterministic improvement "
                         f"sweeps that never lower the value; default {default('algorithm')})")
     p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                   help="stop the whole solve after SECONDS with the best policy so far (exit status 0)")
+                   help="stop the whole solve after SECONDS with the best policy so far (exit status 0); "
+                        "without --restarts, restarts go on until then")
     p.add_argument("--accelerate", choices=list(ACCELERATORS), default=None,
                    help=f"accelerate the EM map (default {default('accelerate')}; none: the paper's plain EM)")
     p.add_argument("--method", choices=METHODS, default=None,

@@ -243,3 +243,18 @@ def test_the_result_file_reports_the_sizes_reached(tmp_path, capsys):
     assert doc["sizes"] == [c.size for c in policy.controllers] and doc["nodes"] == 2
     assert [r["sizes"] for r in doc["restarts"]][0] == [2, 2]  # restart 0: EM's, 2 nodes
     assert doc["restarts"][1]["sizes"][0] % 2 == 0 and doc["restarts"][1]["sizes"][0] > 2  # periodic 3 x 2
+
+
+def test_a_time_limit_without_restarts_restarts_until_the_time_is_up(tmp_path, capsys):
+    from decpomdp.em.settings import TIME_LIMIT_RESTARTS
+    m = dp.models.dectiger()
+    r = dp.solve(m, nodes=2, max_iter=50, time_limit=3)
+    assert len(r.runs) > 10  # more than the default 10 restarts
+    out = tmp_path / "r.json"
+    t0 = time.perf_counter()
+    assert cli.main(["solve", "dectiger", "--nodes", "2", "--max-iter", "50", "--time-limit", "3", "--out", str(out),
+                     "--quiet"]) == 0
+    assert time.perf_counter() - t0 < 10
+    doc = json.loads(out.read_text())
+    assert len(doc["restarts"]) > 10 and TIME_LIMIT_RESTARTS > len(doc["restarts"])
+    assert doc["value"] == pytest.approx(dp.evaluate(m, dp.JointPolicy.load(out)), abs=1e-9)

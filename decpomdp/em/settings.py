@@ -23,6 +23,9 @@ from .accelerate import ACCELERATORS
 #: The algorithms a solve runs per restart (see :class:`Settings`).
 ALGORITHMS = ("em", "improve", "pipeline")
 
+#: The restarts of a solve given a time limit and no number of restarts: as many as the time allows.
+TIME_LIMIT_RESTARTS = 10_000
+
 
 class SettingsError(ValueError):
     """A solver setting is out of range; the message names it and the valid range."""

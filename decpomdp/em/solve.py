@@ -17,7 +17,7 @@ from .parallel import run_restarts
 from .restarts import run_restart
 from .results import SolveResult
 from .run import result_from_state
-from .settings import Execution, Settings
+from .settings import TIME_LIMIT_RESTARTS, Execution, Settings
 
 
 def solve(model, settings: Settings | None = None, *, callback=None, on_restart=None, workers: int = 1,
@@ -46,7 +46,9 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     time_limit : float, optional
         Seconds for the whole solve (see :class:`Execution`): at the limit the
         best policy so far is returned (anytime), the runs that had not
-        finished marked ``stopped == "time_limit"``.
+        finished marked ``stopped == "time_limit"``.  Without ``settings`` or
+        ``restarts``, restarts go on until the limit
+        (:data:`~decpomdp.em.settings.TIME_LIMIT_RESTARTS` at most).
     workers, scheduler, checkpoint, checkpoint_every
         How it is run (see :class:`Execution`): local processes (spawned, so
         a script needs the ``if __name__ == "__main__":`` guard), a Dask
@@ -76,6 +78,8 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     >>> len(r.runs), [run.restart for run in r.runs]
     (2, [0, 1])
     """
+    if settings is None and time_limit is not None and "restarts" not in fields and resume is None:
+        fields["restarts"] = TIME_LIMIT_RESTARTS  # restarts until the time is up
     settings = Settings(**fields) if settings is None else settings.replace(**fields)
     execution = Execution(workers, scheduler, checkpoint, checkpoint_every, time_limit)
     if settings.discount is not None:
