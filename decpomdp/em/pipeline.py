@@ -179,7 +179,8 @@ def pipeline_restart(model, k: int, state, settings, start_time: float, callback
     while width > 1 and width ** model.n_agents > MAX_JOINT_TREES:
         width -= 1
     try:
-        search = mbdp_search(model, layers, width, seed=rng, discount=settings.discount, rounds=PERIODIC_ROUNDS)
+        search = mbdp_search(model, layers, width, seed=rng, discount=settings.discount, rounds=PERIODIC_ROUNDS,
+                             deadline=deadline)
     except ValueError:  # the flat joint tables do not fit (ResourceError) or too many agents
         return moore(improve)
     history: list = []
