@@ -32,9 +32,8 @@ from .em import Checkpointer, Execution, Settings, load_checkpoint, read_result,
 from .em.accelerate import ACCELERATORS
 from .em.settings import ALGORITHMS, TIME_LIMIT_RESTARTS
 from .files import check_writable
-from .inference import METHODS, plan, simulate
+from .inference import METHODS, evaluate, plan, simulate
 from .inference.factored import parse_clusters
-from .inference.scale import discount_of
 from .models import registry as models
 from .plot import plot_result
 
@@ -117,8 +116,8 @@ def _cmd_evaluate(args) -> int:
     m = models.get(args.model, args.discount)
     pol = _load_policy(args, m, "evaluating")
     clusters = None if args.clusters is None else parse_clusters(args.clusters)
-    how = plan(m, pol, args.method, clusters)
-    print(f"{how.engine.value(pol, discount_of(m)):.12g}")
+    print(f"{evaluate(m, pol, method=args.method, clusters=clusters):.12g}")
+    how = plan(m, pol, args.method, clusters)  # the same plan evaluate used (kept per structure)
     if not how.exact:
         print(f"decpomdp evaluate: note: approximate value (the {how.name} engine over {len(how.engine.clusters)} "
               f"clusters; {how.reason})" + ("" if args.episodes else

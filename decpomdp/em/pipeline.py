@@ -71,8 +71,9 @@ FALLBACK = ("periodic", 4, 1)
 CHEAP = 5000
 
 #: Rounds of periodic point-based improvement of each MBDP start (the search keeps the best
-#: controller it meets, so more rounds never lower it).  Mars rovers, 3 layers of 5 nodes, seed 0:
-#: 23.92 after 2 rounds (the search's default), 24.40 after 4, in about 21 s.
+#: controller it meets, so more rounds never lower it).  Mars rovers, 3 layers of 5 nodes, seed 0
+#: (``mbdp_search(mars, 3, 5, seed=0, rounds=R)``): 23.92 for R = 2 (the search's default), 24.40
+#: for R = 4, in about 21 s.
 PERIODIC_ROUNDS = 4
 
 #: The smoothing of an MBDP start for EM (a deterministic controller is a fixed point of EM).

@@ -32,6 +32,34 @@ def _per_agent(value, n: int, what: str) -> list:
     return values
 
 
+def _interaction(graph) -> tuple:
+    """``(agent ids, links, default name)`` of an interaction graph (a networkx graph or a list of
+    hyperedges), checked: at least one agent, each link of distinct agents."""
+    if isinstance(graph, nx.Graph):
+        agents_ids = list(graph.nodes)
+        links = [tuple(e) for e in graph.edges]
+        default_name = graph.graph.get("name") or f"{len(agents_ids)}"
+    else:
+        links = [tuple(e) for e in graph]
+        agents_ids = list(dict.fromkeys(a for e in links for a in e))
+        default_name = f"{len(agents_ids)}h"
+    if not agents_ids:
+        raise ValueError("the interaction graph has no agents")
+    for e in links:
+        if len(e) < 1 or len(set(e)) != len(e):
+            raise ValueError(f"link {e!r} must name distinct agents")
+    return agents_ids, links, default_name
+
+
+def _local_agents(agents_ids, label, S, A, O) -> tuple:
+    """Each agent's local state variable ``s<id>`` and its :class:`Agent` (actions ``a<id>``,
+    observations ``o<id>``)."""
+    local = [Variable(f"s{label[v]}", S[k]) for k, v in enumerate(agents_ids)]
+    agents = [Agent(label[v], Variable(f"a{label[v]}", A[k]), Variable(f"o{label[v]}", O[k]))
+              for k, v in enumerate(agents_ids)]
+    return local, agents
+
+
 def random_ndpomdp(
     graph,
     n_local_states=2,
@@ -78,19 +106,7 @@ def random_ndpomdp(
     >>> m.transitions[0].inds, m.observations[0].inds
     (('s0', 'a0', "s0'"), ("s0'", 'a0', "o0'"))
     """
-    if isinstance(graph, nx.Graph):
-        agents_ids = list(graph.nodes)
-        links = [tuple(e) for e in graph.edges]
-        default_name = graph.graph.get("name") or f"{len(agents_ids)}"
-    else:
-        links = [tuple(e) for e in graph]
-        agents_ids = list(dict.fromkeys(a for e in links for a in e))
-        default_name = f"{len(agents_ids)}h"
-    if not agents_ids:
-        raise ValueError("the interaction graph has no agents")
-    for e in links:
-        if len(e) < 1 or len(set(e)) != len(e):
-            raise ValueError(f"link {e!r} must name distinct agents")
+    agents_ids, links, default_name = _interaction(graph)
     n = len(agents_ids)
     S = _per_agent(n_local_states, n, "n_local_states")
     A = _per_agent(n_actions, n, "n_actions")
@@ -99,11 +115,7 @@ def random_ndpomdp(
     label = {v: str(v) for v in agents_ids}
     pos = {v: k for k, v in enumerate(agents_ids)}
 
-    local = [Variable(f"s{label[v]}", S[k]) for k, v in enumerate(agents_ids)]
-    agents = [
-        Agent(label[v], Variable(f"a{label[v]}", A[k]), Variable(f"o{label[v]}", O[k]))
-        for k, v in enumerate(agents_ids)
-    ]
+    local, agents = _local_agents(agents_ids, label, S, A, O)
     shared = [Variable("u", shared_states)] if shared_states else []
     link_name = {e: "-".join(label[v] for v in e) for e in links}
     edge_vars = {e: Variable(f"u{link_name[e]}", edge_states) for e in links} if edge_states else {}
@@ -234,19 +246,7 @@ def random_coupled(
     >>> [f.inds for f in m.rewards]
     [('s0', 's1', 'a0', 'a1'), ('s1', 's2', 'a1', 'a2')]
     """
-    if isinstance(graph, nx.Graph):
-        agents_ids = list(graph.nodes)
-        links = [tuple(e) for e in graph.edges]
-        default_name = graph.graph.get("name") or f"{len(agents_ids)}"
-    else:
-        links = [tuple(e) for e in graph]
-        agents_ids = list(dict.fromkeys(a for e in links for a in e))
-        default_name = f"{len(agents_ids)}h"
-    if not agents_ids:
-        raise ValueError("the interaction graph has no agents")
-    for e in links:
-        if len(e) < 1 or len(set(e)) != len(e):
-            raise ValueError(f"link {e!r} must name distinct agents")
+    agents_ids, links, default_name = _interaction(graph)
     if isinstance(coupling, bool) or not isinstance(coupling, numbers.Real) or not 0.0 <= coupling <= 1.0:
         raise ValueError(f"coupling must be a number in [0, 1], got {coupling!r}")
     n = len(agents_ids)
@@ -269,11 +269,7 @@ def random_coupled(
                              + ("" if not neighbour_actions else " or neighbour_actions=False"))
     rng = np.random.default_rng(seed)
     label = {v: str(v) for v in agents_ids}
-    local = [Variable(f"s{label[v]}", S[k]) for k, v in enumerate(agents_ids)]
-    agents = [
-        Agent(label[v], Variable(f"a{label[v]}", A[k]), Variable(f"o{label[v]}", O[k]))
-        for k, v in enumerate(agents_ids)
-    ]
+    local, agents = _local_agents(agents_ids, label, S, A, O)
     domains = {v.name: v for v in local}
     for ag in agents:
         domains[ag.action.name] = ag.action
