@@ -16,11 +16,14 @@ memory_limit="32G")``), the environment variable ``DECPOMDP_MEMORY_LIMIT``
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import os
 import re
 from pathlib import Path
+
+import numpy as np
 
 #: The memory limit when neither an option nor ``DECPOMDP_MEMORY_LIMIT`` gives one: 8 GiB.
 DEFAULT_MEMORY_LIMIT = 8 * 2**30
@@ -261,6 +264,31 @@ def check_writable(path, option: str = "output") -> Path:
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ValueError(f"{option} {path}: the directory {parent} is not writable")
     return path
+
+
+def encode_floats(array) -> str:
+    """A float array's bytes (little-endian float64) as base64 text: exact, and
+    about half the size of its ``repr`` digits in JSON.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> decode_floats(encode_floats(np.array([0.1, 1 / 3])), (2,)).tolist() == [0.1, 1 / 3]
+    True
+    """
+    return base64.b64encode(np.ascontiguousarray(array, dtype="<f8").tobytes()).decode("ascii")
+
+
+def decode_floats(text: str, shape, what: str = "array"):
+    """The array :func:`encode_floats` wrote, of ``shape``; a :class:`ValueError` naming ``what`` otherwise."""
+    try:
+        raw = base64.b64decode(text.encode("ascii"), validate=True)
+    except (ValueError, AttributeError) as exc:
+        raise ValueError(f"{what}: not base64 text ({exc})") from None
+    count = int(np.prod(shape))
+    if len(raw) != 8 * count:
+        raise ValueError(f"{what}: {len(raw) // 8} floats where {tuple(shape)} needs {count}")
+    return np.frombuffer(raw, dtype="<f8").astype(float).reshape(shape)
 
 
 #: Bytes of memory per byte of a JSON file while it is read (text and parsed objects).

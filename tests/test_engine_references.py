@@ -314,12 +314,15 @@ def test_series_e_step_equals_the_dense_one_and_the_papers_equations(spec, nodes
 
 
 # -- 6. the sparse engine's anchor --------------------------------------------------------------
-def test_sparse_anchor_is_refreshed_every_25_e_steps_with_the_entering_policy():
+def test_sparse_anchor_is_renewed_by_its_rule_with_the_entering_policy():
     """README: the solves of an EM run are preconditioned by the incomplete LU of
-    an anchor policy refreshed every 25 E-steps.  After E-step k the engine's
-    state holds the Moore tables of the policy that entered E-step 25 * (k // 25),
-    bit for bit, and k + 1 as its age; a checkpoint restores the same anchor."""
+    an anchor policy, renewed every 25 E-steps or once the solves took 40
+    Krylov steps more than on it.  After E-step k the engine's state holds the
+    Moore tables of the policy that entered E-step k + 1 - since, bit for bit,
+    k + 1 as its age, and a new anchor exactly where the last state said it was
+    stale; a checkpoint restores the anchor and the warm starts."""
     from decpomdp.em import run_em
+    from decpomdp.inference.engines.sparse import ANCHOR_EVERY, STALE_STEPS
 
     m = dp.models.get("meeting:3")
     start = dp.random_policy(m, nodes=2, seed=4)
@@ -329,19 +332,30 @@ def test_sparse_anchor_is_refreshed_every_25_e_steps_with_the_entering_policy():
     run_em(m, start, max_iter=51, tol=-1, accelerate="none", on_state=states.append)  # one E-step per state
     assert len(states) == 52
     entering = [start] + [s.policy for s in states[:-1]]
+    renewed = []
     for k, s in enumerate(states):
         anchor = s.engine_state
-        assert anchor.age == k + 1
-        expected = engine.moore_tables(entering[25 * (k // 25)])
+        assert anchor.age == k + 1 and 1 <= anchor.since <= ANCHOR_EVERY
+        expected = engine.moore_tables(entering[k + 1 - anchor.since])
         for mine, theirs in zip(anchor.anchor, expected):
             assert all(np.array_equal(a, b) for a, b in zip(mine, theirs)), k
-    # Refreshed: the anchors of iterations 0, 25 and 50 are three different policies.
-    pis = [states[k].engine_state.anchor[0][1] for k in (24, 49, 51)]
-    assert not np.array_equal(pis[0], pis[1]) and not np.array_equal(pis[1], pis[2])
-    restored = engine.restore(json_round_trip(states[37].engine_state.to_dict()))
-    assert restored.age == 38
-    for mine, theirs in zip(restored.anchor, states[37].engine_state.anchor):
+        before = states[k - 1].engine_state if k else None
+        stale = before is None or before.since >= ANCHOR_EVERY or before.excess > STALE_STEPS
+        assert (anchor.since == 1) == stale, k
+        renewed += [k] if anchor.since == 1 else []
+        assert anchor.excess == 0 if anchor.since == 1 else anchor.excess >= before.excess
+    # Renewed at E-step 0 and at least every 25 E-steps after.
+    assert renewed[0] == 0 and all(b - a <= ANCHOR_EVERY for a, b in zip(renewed, renewed[1:] + [52]))
+    saved = states[37].engine_state
+    restored = engine.restore(json_round_trip(saved.to_dict()))
+    assert (restored.age, restored.since, restored.base, restored.excess) == (38, saved.since, saved.base, saved.excess)
+    for mine, theirs in zip(restored.anchor, saved.anchor):
         assert all(np.array_equal(a, b) for a, b in zip(mine, theirs))
+    assert all(np.array_equal(a, b) for a, b in zip(restored.guess, saved.guess))
+    # The next E-step from the restored state is bitwise the one from the live state.
+    scale = dp.inference.reward_scale(m)
+    live, again = engine.e_step(entering[38], scale, saved), engine.e_step(entering[38], scale, restored)
+    assert live.likelihood == again.likelihood
 
 
 def json_round_trip(doc):

@@ -307,13 +307,13 @@ def test_dbn_and_controller_pictures_and_dot(tmp_path, reference):
 # -- the sparse path's anchor (incomplete-LU preconditioning) --------------------------
 def test_resume_on_the_sparse_path_keeps_the_anchor_and_the_trajectory(problems, tmp_path):
     """Box pushing takes the sparse path, whose solves are preconditioned by the
-    ILU of the policy entering iteration 0, 25, 50 (the run's anchor).  Cut at
-    iteration 37 -- anchor 25 -- and resumed from the checkpoint file, the run
-    is bitwise the uninterrupted one."""
+    ILU of an earlier policy (the run's anchor) and start from the last
+    E-step's solutions.  Cut at iteration 37 and resumed from the checkpoint
+    file, the run is bitwise the uninterrupted one."""
     from decpomdp.inference.engines.sparse import ANCHOR_EVERY
 
     model = dp.load(problems / "boxPushingUAI07.dpomdp", discount=0.9)
-    assert dp.plan(model, dp.random_policy(model, 2, seed=0)).name == "sparse" and ANCHOR_EVERY == 25
+    assert dp.plan(model, dp.random_policy(model, 2, seed=0)).name == "sparse"
     settings = dict(nodes=2, restarts=1, seed=5, max_iter=60, tol=-1.0, accelerate="none", algorithm="em")
     full = solve(model, **settings)
     path = tmp_path / "ck.json"
@@ -322,12 +322,13 @@ def test_resume_on_the_sparse_path_keeps_the_anchor_and_the_trajectory(problems,
     state = load_checkpoint(path).partial[0]
     saved = state.engine_state
     assert state.iteration == 38 and saved["engine"] == "sparse" and saved["age"] == 38
-    # The anchor is the policy entering iteration 25 (bit for bit), not the current one.
+    assert 1 <= saved["since"] <= ANCHOR_EVERY and saved["guess"] is not None
+    # The anchor is the policy entering iteration age - since (bit for bit), not the current one.
     assert not np.array_equal(saved["anchor"][0]["pi"], state.policy.controllers[0].pi)
     seen = []
     run_em(model, start_policy(model, 2, seed=5, k=0, restarts=1), max_iter=60, tol=-1, accelerate="none",
-           callback=lambda record, policy: seen.append(policy) or record.iteration == 25)
-    for agent, c in zip(saved["anchor"], seen[25].controllers):
+           callback=lambda record, policy: seen.append(policy) or record.iteration == 38)
+    for agent, c in zip(saved["anchor"], seen[38 - saved["since"]].controllers):
         for name in ("nu", "pi", "lam"):
             assert np.array_equal(np.asarray(agent[name]), c.tables[name].data), name
     again = resume(model, path)

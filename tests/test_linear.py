@@ -60,6 +60,34 @@ def test_sparse_direct_and_a_preconditioned_krylov_solve():
     assert exact.report.method == "krylov" and exact.report.steps <= 2
 
 
+@pytest.mark.parametrize("transpose", [False, True])
+def test_a_guess_starts_the_krylov_solve_and_the_residual_is_reported(transpose):
+    """A guess (a nearby system's solution) cuts the steps, not the accuracy;
+    a far one (even a wildly wrong one) still ends within the bound; the
+    report's residual is b - A x of the answer."""
+    P, A, b = chain(120, 0.95, seed=3)
+    M = A.T if transpose else A
+    exact = np.linalg.solve(M, b)
+    rng = np.random.default_rng(4)
+
+    def solve(guess):
+        s = system(P, 0.95, methods=("krylov",))
+        x = s.occupancy(b, 1e-10, guess) if transpose else s.values(b, 1e-10, guess)
+        return x, s.report
+
+    cold, cold_report = solve(None)
+    near, near_report = solve(exact * (1 + 1e-7 * rng.standard_normal(exact.size)))
+    far, _ = solve(-50 * exact)
+    norm = 1 if transpose else np.inf
+    for x in (cold, near, far):
+        assert np.linalg.norm(x - exact, norm) <= 1e-10 * np.linalg.norm(exact, norm) * 1.001
+    assert near_report.steps < cold_report.steps
+    np.testing.assert_allclose(near_report.residual, b - M @ near, rtol=0, atol=1e-13)
+    s = system(P, 0.95)
+    with pytest.raises(ValueError, match="a guess of shape"):
+        s.values(b, 1e-10, np.zeros(3))
+
+
 def test_a_failing_iterative_solve_falls_back_to_the_direct_answer():
     P, A, b = chain(80, 0.999, seed=2)
     capped = system(P, 0.999, methods=("krylov", "direct"), max_steps=1)

@@ -248,13 +248,15 @@ def test_the_result_file_reports_the_sizes_reached(tmp_path, capsys):
 def test_a_time_limit_without_restarts_restarts_until_the_time_is_up(tmp_path, capsys):
     from decpomdp.em.settings import TIME_LIMIT_RESTARTS
     m = dp.models.dectiger()
-    r = dp.solve(m, nodes=2, max_iter=50, time_limit=3)
+    # Short EM restarts (about 60 ms each here), so that even a loaded
+    # machine fits several times the default 10 in the limit.
+    r = dp.solve(m, nodes=2, max_iter=5, time_limit=2, algorithm="em")
     assert len(r.runs) > 10  # more than the default 10 restarts
     out = tmp_path / "r.json"
     t0 = time.perf_counter()
-    assert cli.main(["solve", "dectiger", "--nodes", "2", "--max-iter", "50", "--time-limit", "3", "--out", str(out),
-                     "--quiet"]) == 0
-    assert time.perf_counter() - t0 < 10
+    assert cli.main(["solve", "dectiger", "--nodes", "2", "--max-iter", "5", "--algorithm", "em", "--time-limit", "2",
+                     "--out", str(out), "--quiet"]) == 0
+    assert time.perf_counter() - t0 < 8
     doc = json.loads(out.read_text())
     assert len(doc["restarts"]) > 10 and TIME_LIMIT_RESTARTS > len(doc["restarts"])
     assert doc["value"] == pytest.approx(dp.evaluate(m, dp.JointPolicy.load(out)), abs=1e-9)

@@ -84,13 +84,22 @@ def _joint_chain_dense(net, t):
     return np.stack([net.backup(t, eye[j].reshape(net.S, net.JN)).ravel() for j in range(n)], axis=1)
 
 
-@pytest.mark.parametrize("name,nodes", [("dectiger", (2, 3)), ("boxPushingUAI07", (2, 2)), ("Mars", (2, 1))])
-def test_block_chain_equals_the_kernel_steps(problems, name, nodes):
+@pytest.mark.parametrize("name,nodes,layout", [("dectiger", (2, 3), "dense"), ("boxPushingUAI07", (2, 2), "segments"),
+                                                ("Mars", (2, 1), "segments"), ("fireFighting_2_3_3", (2, 1), "observations")])
+def test_block_chain_equals_the_kernel_steps(problems, name, nodes, layout):
     m, policy, net, t = _network(problems, name, nodes, seed=4)
+    assert net.chain.layout == layout
     P, PT = net.chain.matrices(t)
     dense = _joint_chain_dense(net, t)
     np.testing.assert_allclose(P.toarray(), dense, rtol=0, atol=1e-15)
     np.testing.assert_allclose(PT.toarray(), dense.T, rtol=0, atol=1e-15)
+    # Into a reused workspace: the same matrices, and another policy's overwrite them.
+    workspace = net.chain.workspace()
+    again, _ = net.chain.matrices(t, workspace)
+    np.testing.assert_array_equal(again.toarray(), P.toarray())
+    other = net.tables(_moore(dp.random_policy(m, nodes=nodes, seed=7)))
+    np.testing.assert_array_equal(net.chain.matrices(other, workspace)[0].toarray(),
+                                  net.chain.matrices(other)[0].toarray())
     np.testing.assert_allclose(dense.sum(axis=1), 1.0, atol=1e-12)  # a stochastic matrix
     # Blocks only where the kernel reaches: (s, s') with some T(s'|s,a) > 0.
     _, T, _, _ = dp.models.joint_tables(m)

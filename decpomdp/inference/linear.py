@@ -73,12 +73,14 @@ class SolveError(EvaluationError):
 @dataclass
 class SolveReport:
     """How the last solve went: the method that answered, its operator
-    products (or iterations), the error bound reached and each failed try."""
+    products (or iterations), the error bound reached, each failed try, and
+    the answer's residual ``b - A x`` (from the accuracy check; None if none)."""
 
     method: str = ""
     steps: int = 0
     bound: float = math.inf
     failures: tuple = ()
+    residual: object = None
 
 
 class DiscountedSystem:
@@ -142,42 +144,64 @@ class DiscountedSystem:
 
     def bound(self, x, b, transpose: bool = False) -> tuple:
         """``(error bound, ||x||)`` of ``x`` as a solution of the system with right-hand side ``b``."""
-        r = np.abs(b - self.operator(x, transpose))
+        return self._bound(x, b, transpose)[:2]
+
+    def _bound(self, x, b, transpose) -> tuple:
+        """``(error bound, ||x||, residual)``."""
+        residual = b - self.operator(x, transpose)
+        r = np.abs(residual)
         if transpose:  # the 1-norm
-            return float(r.sum()) / (1.0 - self.gamma), float(np.abs(x).sum())
-        return float(r.max()) / (1.0 - self.gamma), float(np.abs(x).max())
+            return float(r.sum()) / (1.0 - self.gamma), float(np.abs(x).sum()), residual
+        return float(r.max()) / (1.0 - self.gamma), float(np.abs(x).max()), residual
 
     def _accurate(self, x, b, transpose, tol) -> tuple:
-        bound, size = self.bound(x, b, transpose)
-        return bound <= tol * max(size, _TINY), bound
+        """``(accurate, error bound, residual)`` of ``x``."""
+        bound, size, residual = self._bound(x, b, transpose)
+        return bound <= tol * max(size, _TINY), bound, residual
 
     # -- solves -----------------------------------------------------------------------
-    def values(self, b, tol: float = VALUE_TOL):
-        """``x`` with ``(I - gamma P) x = b``: discounted sums of ``b`` along the chain."""
-        return self._solve(np.asarray(b, dtype=float).reshape(self.shape), tol, False)
+    def values(self, b, tol: float = VALUE_TOL, guess=None):
+        """``x`` with ``(I - gamma P) x = b``: discounted sums of ``b`` along the chain.
 
-    def occupancy(self, b, tol: float = VALUE_TOL):
-        """``x`` with ``(I - gamma P)^T x = b``: discounted occupancies from ``b``."""
-        return self._solve(np.asarray(b, dtype=float).reshape(self.shape), tol, True)
+        ``guess``, an approximate solution (a previous policy's), starts the
+        Krylov method: it changes how many steps the solve takes, not the
+        accuracy it guarantees.
+        """
+        return self._solve(np.asarray(b, dtype=float).reshape(self.shape), tol, False, guess)
+
+    def occupancy(self, b, tol: float = VALUE_TOL, guess=None):
+        """``x`` with ``(I - gamma P)^T x = b``: discounted occupancies from ``b``
+        (``guess`` as for :meth:`values`)."""
+        return self._solve(np.asarray(b, dtype=float).reshape(self.shape), tol, True, guess)
 
     def certifiable(self, tol: float) -> float:
         """``tol``, raised to the accuracy a residual can certify (see the module notes)."""
         return max(tol, ROUNDOFF * _EPS / (1.0 - self.gamma))
 
-    def _solve(self, b, tol, transpose):
+    def _solve(self, b, tol, transpose, guess=None):
         tol = self.certifiable(tol)
+        if guess is not None:
+            guess = np.asarray(guess, dtype=float)
+            if guess.shape != self.shape:
+                raise ValueError(f"a guess of shape {guess.shape} for a system over {self.shape}")
+            if not np.all(np.isfinite(guess)):
+                guess = None  # nothing to start from
         failures = []
         for method in self.methods:
-            x, steps = getattr(self, f"_{method}")(b, tol, transpose)
+            check = None
+            if method == "krylov":
+                x, steps, check = self._krylov(b, tol, transpose, guess)
+            else:
+                x, steps = getattr(self, f"_{method}")(b, tol, transpose)
             if x is None:
                 failures.append((method, steps, math.inf))
                 continue
-            ok, bound = self._accurate(x, b, transpose, tol)
+            ok, bound, residual = check if check is not None else self._accurate(x, b, transpose, tol)
             if not ok and method == "direct":  # one step of iterative refinement
-                x = x + self._direct(b - self.operator(x, transpose), tol, transpose)[0]
-                ok, bound = self._accurate(x, b, transpose, tol)
+                x = x + self._direct(residual, tol, transpose)[0]
+                ok, bound, residual = self._accurate(x, b, transpose, tol)
             if ok:
-                self.report = SolveReport(method, steps, bound, tuple(failures))
+                self.report = SolveReport(method, steps, bound, tuple(failures), residual)
                 return x
             failures.append((method, steps, bound))
         self.report = SolveReport("", 0, min((f[2] for f in failures), default=math.inf), tuple(failures))
@@ -188,7 +212,7 @@ class DiscountedSystem:
                          f"relative error of {tol:g}: {tried}")
 
     # krylov ---------------------------------------------------------------------------
-    def _krylov(self, b, tol, transpose):
+    def _krylov(self, b, tol, transpose, guess=None):
         n, shape, gamma = self.size, self.shape, self.gamma
         step = self._forward if transpose else self._backup
         A = spla.LinearOperator((n, n), matvec=lambda v: v - gamma * step(v.reshape(shape)).reshape(-1),
@@ -209,22 +233,25 @@ class DiscountedSystem:
         else:
             atol = (1.0 - gamma) * tol * float(np.abs(flat).max())
         if atol == 0.0:
-            return np.zeros(shape), 0
+            return np.zeros(shape), 0, None
         steps = [0]
 
         def count(_):
             steps[0] += 1
 
-        x, info = spla.bicgstab(A, flat, rtol=0.0, atol=atol, maxiter=self.max_steps, M=M, callback=count)
-        if info != 0 or not self._accurate(x.reshape(shape), b, transpose, tol)[0]:
+        x0 = None if guess is None else guess.reshape(-1)
+        x, info = spla.bicgstab(A, flat, x0=x0, rtol=0.0, atol=atol, maxiter=self.max_steps, M=M, callback=count)
+        check = self._accurate(x.reshape(shape), b, transpose, tol) if info == 0 else None
+        if check is None or not check[0]:
+            check = None  # checked again after GMRES
             x0 = x if np.all(np.isfinite(x)) else None
             restart = min(60, self.max_steps)
             x, info = spla.gmres(A, flat, x0=x0, rtol=0.0, atol=atol / 10, restart=restart,
                                  maxiter=max(self.max_steps // restart, 1), M=M, callback=count,
                                  callback_type="pr_norm")
         if not np.all(np.isfinite(x)):
-            return None, f"not finite after {steps[0]} steps"
-        return x.reshape(shape), steps[0]
+            return None, f"not finite after {steps[0]} steps", None
+        return x.reshape(shape), steps[0], check
 
     # direct ---------------------------------------------------------------------------
     def _direct(self, b, tol, transpose):

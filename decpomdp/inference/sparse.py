@@ -44,8 +44,11 @@ MAX_JOINT_ENTRIES = 2e7
 #: Bytes per kernel entry as built (indices, weights, two CSR matrices, temporaries).
 KERNEL_BYTES_PER_ENTRY = 80
 #: The block chain sums over observations through a dense (pair, observation)
-#: table when it has at most this many times the entries that occur.
+#: table when it has at most this many times the combinations that occur ...
 DENSE_OBS_FILL = 4
+#: ... and over actions too, through a dense (action, pair, observation)
+#: table, when that has at most this many times the kernel's entries.
+DENSE_KERNEL_FILL = 8
 
 
 @per_model
@@ -167,58 +170,103 @@ class BlockChain:
         P[(s, n), (s', m)] = sum_{a, o} pi(a | n) K[(s, a), (s', o)] lam(m | n, o)
 
     Everything that depends only on the kernel's pattern (the pairs, which
-    ``(pair, o)`` combinations occur, the transposed block order) is worked
-    out once; an iteration costs one sparse product with the joint action
-    table and one elementwise product with the joint node table.  A matrix
-    product with the block matrix is then cheaper than the kernel's
+    ``(pair, o)`` combinations occur) is worked out once.  An iteration sums
+    over actions, then over observations, by the cheapest of three layouts
+    (:attr:`layout`), chosen from the pattern:
+
+    * ``"dense"``: the kernel as a dense ``[a, (pair, o)]`` table when that has
+      at most :data:`DENSE_KERNEL_FILL` times the kernel's entries (fire
+      fighting): both sums are dense matrix products;
+    * ``"observations"``: a sparse product over actions into a dense
+      ``(pair, o)`` table when that has at most :data:`DENSE_OBS_FILL` times
+      the combinations that occur, then a batched matrix product;
+    * ``"segments"``: the sparse product, then a segment sum over each pair's
+      observations (Mars rovers; no sum with one observation per pair).
+
+    A matrix product with the block matrix is then cheaper than the kernel's
     three-step backup (:meth:`SparseNetwork.backup`, kept as the reference).
+    ``python benchmarks/factored.py --exact`` times the assembly.
     """
 
     def __init__(self, k: SparseKernel, JA: int, JO: int, JN: int):
         S = k.n_states
-        self.S, self.JN, self.JO = S, JN, JO
+        self.S, self.JA, self.JN, self.JO = S, JA, JN, JO
         ja = np.ravel_multi_index(tuple(k.actions), k.action_sizes)
         jo = np.ravel_multi_index(tuple(k.observations), k.observation_sizes)
         pair_key = k.s * S + k.s_next  # sorted by s, then s' (block-row order)
         pairs, pair_of_entry = np.unique(pair_key, return_inverse=True)
         combos, combo_of_entry = np.unique(pair_of_entry * JO + jo, return_inverse=True)
-        self.combo_obs = combos % JO
-        combo_pair = self.combo_pair = combos // JO
-        # Combinations are sorted by pair: the first of each pair starts its segment.
-        self.combo_starts = np.flatnonzero(np.r_[True, combo_pair[1:] != combo_pair[:-1]])
-        self.single = combos.size == pairs.size  # one observation per pair: no segment sums
-        # With many observations per pair, the sum over them is a batched
-        # matrix product over a dense (pair, o) table (python benchmarks/em_speed.py).
-        self.dense_obs = not self.single and pairs.size * JO <= DENSE_OBS_FILL * combos.size
-        self.weights = sp.csr_matrix((k.weight, (combo_of_entry, ja)), shape=(combos.size, JA))
+        self.n_blocks = pairs.size
         rows, cols = pairs // S, pairs % S
         self.indices = cols.astype(np.int32)
         self.indptr = np.searchsorted(rows, np.arange(S + 1)).astype(np.int32)
-        order_t = np.lexsort((rows, cols))  # the transpose's blocks, by s' then s
-        self.order_t = order_t
-        self.indices_t = rows[order_t].astype(np.int32)
-        self.indptr_t = np.searchsorted(cols[order_t], np.arange(S + 1)).astype(np.int32)
-        self.n_blocks = pairs.size
+        if pairs.size * JO * JA <= DENSE_KERNEL_FILL * k.size:
+            self.layout = "dense"
+            # (ja, pair, jo) is unique per kernel entry.
+            kernel_table = np.zeros((JA, pairs.size * JO))
+            kernel_table[ja, pair_of_entry * JO + jo] = k.weight
+            self._kernel_table = kernel_table
+            return
+        self.combo_obs = combos % JO
+        combo_pair = combos // JO
+        self._weights = sp.csr_matrix((k.weight, (combo_of_entry, ja)), shape=(combos.size, JA))
+        if combos.size > pairs.size and pairs.size * JO <= DENSE_OBS_FILL * combos.size:
+            self.layout = "observations"
+            self._combos = combos  # positions in the flattened (pair, o) table
+        else:
+            self.layout = "segments"
+            # Combinations are sorted by pair: the first of each pair starts its segment.
+            self._combo_starts = np.flatnonzero(np.r_[True, combo_pair[1:] != combo_pair[:-1]])
+            self._single = combos.size == pairs.size
 
-    def blocks(self, t: "JointTables"):
-        """``(n_blocks, JN, JN)``: each reachable pair's table ``[n, m]``."""
-        c = self.weights @ t.pi  # [(pair, o), n] = sum_a K pi
-        lam = t.lam.reshape(self.JN, self.JO, self.JN).transpose(1, 2, 0)  # [o, n, m]
-        if self.dense_obs:
-            C = np.zeros((self.JN, self.n_blocks, self.JO))  # [n, pair, o]
-            C[:, self.combo_pair, self.combo_obs] = c.T
-            return np.matmul(C, lam.transpose(1, 0, 2)).transpose(1, 0, 2)  # sum_o C[n, p, o] lam[n, o, m]
-        g = c[:, :, None] * lam[self.combo_obs]
-        return g if self.single else np.add.reduceat(g, self.combo_starts, axis=0)
+    def workspace_bytes(self) -> int:
+        """Bytes of the buffers a :meth:`workspace` holds."""
+        table = self.JN * self.n_blocks * self.JO if self.layout != "segments" else 0
+        return 8 * (table + self.n_blocks * self.JN * self.JN)
 
-    def matrices(self, t: "JointTables"):
-        """``(P, P.T)`` as ``scipy.sparse.bsr_matrix`` over the flattened (S, JN) interface."""
-        data = np.ascontiguousarray(self.blocks(t))  # scipy would copy a strided one every product
-        shape = (self.S * self.JN,) * 2
-        bsr = sp.bsr_matrix
-        forward = bsr((data, self.indices, self.indptr), shape=shape)
-        data_t = np.ascontiguousarray(data[self.order_t].transpose(0, 2, 1))
-        return forward, bsr((data_t, self.indices_t, self.indptr_t), shape=shape)
+    def workspace(self) -> dict:
+        """Buffers for :meth:`blocks` and :meth:`matrices` to reuse across iterations.
+
+        A fresh megabyte-sized array costs its page faults on every
+        iteration (fire fighting with 3 agents: half the assembly time);
+        reused buffers do not.  What is computed into a workspace is valid
+        until its next use.
+        """
+        out = {"blocks": np.empty((self.n_blocks, self.JN, self.JN))}
+        if self.layout != "segments":
+            # Zero where no combination occurs: only the others are written.
+            out["table"] = np.zeros((self.JN, self.n_blocks * self.JO))
+        return out
+
+    def blocks(self, t: "JointTables", workspace: dict | None = None):
+        """``(n_blocks, JN, JN)``: each reachable pair's table ``[n, m]``, into
+        ``workspace`` (from :meth:`workspace`) if given."""
+        ws = workspace if workspace is not None else self.workspace()
+        out = ws["blocks"]
+        lam_nom = t.lam.reshape(self.JN, self.JO, self.JN).transpose(2, 1, 0)  # [n, o, m]
+        if self.layout == "segments":
+            c = self._weights @ t.pi  # [(pair, o), n] = sum_a K pi
+            g = c[:, :, None] * lam_nom.transpose(1, 0, 2)[self.combo_obs]
+            if self._single:
+                return g
+            return np.add.reduceat(g, self._combo_starts, axis=0, out=out)
+        table = ws["table"]  # [n, (pair, o)] = sum_a pi K
+        if self.layout == "dense":
+            np.matmul(t.pi.T, self._kernel_table, out=table)
+        else:
+            table[:, self._combos] = (self._weights @ t.pi).T
+        # sum_o table[n, pair, o] lam[n, o, m], written as [pair, n, m].
+        np.matmul(table.reshape(self.JN, self.n_blocks, self.JO), lam_nom, out=out.transpose(1, 0, 2))
+        return out
+
+    def matrices(self, t: "JointTables", workspace: dict | None = None):
+        """``(P, P.T)`` as ``scipy.sparse.bsr_matrix`` over the flattened (S, JN) interface.
+
+        With ``workspace``, ``P`` holds its buffer: valid until its next use.
+        """
+        data = self.blocks(t, workspace)
+        forward = sp.bsr_matrix((data, self.indices, self.indptr), shape=(self.S * self.JN,) * 2)
+        return forward, forward.T  # scipy transposes the blocks in C
 
 
 class CoarseStates:
@@ -285,7 +333,9 @@ class IncompleteLU:
     def __init__(self, matrix, gamma: float):
         n = matrix.shape[0]
         system = (sp.identity(n, format="csc") - gamma * matrix.tocsc()).tocsc()
-        self._ilu = spla.spilu(system, drop_tol=self.DROP_TOL, fill_factor=self.FILL_FACTOR)
+        # No pivoting: I - gamma P is diagonally dominant by rows, which
+        # elimination preserves, so the diagonal is always a safe pivot.
+        self._ilu = spla.spilu(system, drop_tol=self.DROP_TOL, fill_factor=self.FILL_FACTOR, diag_pivot_thresh=0.0)
 
     def apply(self, y, transpose: bool = False):
         """``(LU)^-1 y`` (``(LU)^-T y`` for the transposed system), ``y`` of shape (S, JN)."""

@@ -24,15 +24,17 @@ trajectory bit for bit.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
 from ...controllers import ACTION, OBSERVATION
 from ...dbn import Contraction, Factor, Slot, next_name
 from ..linear import MESSAGE_TOL, VALUE_TOL, DiscountedSystem
-from ...files import check_memory, format_bytes, memory_limit
+from ...files import check_memory, decode_floats, encode_floats, format_bytes, memory_limit
 from ..gains import GainsError, NodeGains
-from ..sparse import KERNEL_BYTES_PER_ENTRY, MAX_JOINT_ENTRIES, CoarseStates, IncompleteLU, kernel_stats, sparse_network
+from ..sparse import (DENSE_KERNEL_FILL, KERNEL_BYTES_PER_ENTRY, MAX_JOINT_ENTRIES, CoarseStates, IncompleteLU,
+                      kernel_stats, sparse_network)
 from ..sparse import joint_sizes as flat_sizes
 from .base import Assessment, Engine, EStep, joint_sizes, register
 
@@ -48,9 +50,13 @@ MAX_DENSITY_FACTORED = 0.25
 MIN_SIZE = 300
 #: ... or this many for a factored state.
 MIN_SIZE_FACTORED = 100
-#: A run's anchor is the policy entering every ``ANCHOR_EVERY``-th E-step
-#: (``python benchmarks/preconditioners.py`` measures the steps against the age).
+#: A run's anchor is renewed at least every ``ANCHOR_EVERY`` E-steps
+#: (``python benchmarks/preconditioners.py`` measures the steps against the age) ...
 ANCHOR_EVERY = 25
+#: ... and once the Krylov steps beyond the anchor's first E-step's, summed
+#: over its E-steps, exceed this many (about the cost of a new incomplete LU
+#: in steps: fire fighting with 3 agents, ``python benchmarks/factored.py --exact``).
+STALE_STEPS = 40
 
 
 # -- controllers as Moore controllers over their joint node -----------------------------
@@ -172,30 +178,62 @@ class MooreView:
 
 # -- the engine's state in a run ---------------------------------------------------------------
 class AnchorState:
-    """A run's preconditioning policy: its Moore tables, the E-steps done, its
-    factors, and whether the last solves had to be direct.
+    """A run's preconditioning policy and warm starts between E-steps.
 
-    ``to_dict()`` keeps the tables (floats at repr precision), the count and
-    the flag; the incomplete LU is recomputed from them when a restored run
-    needs it.
+    Attributes
+    ----------
+    anchor : list of (nu, pi, lam) or None
+        The Moore tables of the policy whose incomplete LU preconditions the solves.
+    age : int
+        E-steps done in the run.
+    since : int
+        E-steps done on this anchor.
+    base : int
+        Krylov steps (both solves) of the anchor's first E-step.
+    excess : int
+        Krylov steps beyond ``base`` summed over the E-steps on this anchor.
+    gamma : float or None
+    ilu : IncompleteLU or None
+        The anchor's factors (rebuilt from ``anchor`` when restored).
+    direct : bool
+        Whether the last E-step's Krylov solves failed (solve directly first).
+    guess : (x_b, x_a) or None
+        The last E-step's solutions, the next solves' starting points.
+
+    ``to_dict()`` keeps everything but the factors (the tables at repr
+    precision, the guesses exactly as base64), so a restored run follows
+    the uninterrupted trajectory bit for bit.
     """
 
-    __slots__ = ("anchor", "age", "gamma", "ilu", "direct")
+    __slots__ = ("anchor", "age", "since", "base", "excess", "gamma", "ilu", "direct", "guess")
 
-    def __init__(self, anchor=None, age: int = 0, gamma=None, ilu=None, direct: bool = False):
+    def __init__(self, anchor=None, age: int = 0, gamma=None, ilu=None, direct: bool = False, guess=None,
+                 since: int = 0, base: int = 0, excess: int = 0):
         self.anchor, self.age, self.gamma, self.ilu, self.direct = anchor, int(age), gamma, ilu, bool(direct)
+        self.guess, self.since, self.base, self.excess = guess, int(since), int(base), int(excess)
+
+    def stale(self, gamma) -> bool:
+        """Whether the next E-step needs a new anchor: none yet, another
+        discount, :data:`ANCHOR_EVERY` E-steps on this one, or more than
+        :data:`STALE_STEPS` Krylov steps spent beyond its first E-step's
+        (early in a run the policy moves fast and an old factorisation soon
+        stops helping; a new one costs about that many steps)."""
+        return (self.anchor is None or self.gamma != gamma or self.since >= ANCHOR_EVERY
+                or self.excess > STALE_STEPS)
 
     def to_dict(self) -> dict:
         anchor = None if self.anchor is None else [
             {"nu": nu.tolist(), "pi": pi.tolist(), "lam": lam.tolist()} for nu, pi, lam in self.anchor]
-        return {"engine": "sparse", "age": self.age, "gamma": self.gamma, "anchor": anchor, "direct": self.direct}
+        guess = None if self.guess is None else [encode_floats(x) for x in self.guess]
+        return {"engine": "sparse", "age": self.age, "since": self.since, "base": self.base, "excess": self.excess,
+                "gamma": self.gamma, "anchor": anchor, "direct": self.direct, "guess": guess}
 
     def __getstate__(self):
         # Sent to a worker process: the factors are rebuilt there.
-        return (self.anchor, self.age, self.gamma, self.direct)
+        return (self.anchor, self.age, self.gamma, self.direct, self.guess, self.since, self.base, self.excess)
 
     def __setstate__(self, state):
-        self.anchor, self.age, self.gamma, self.direct = state
+        self.anchor, self.age, self.gamma, self.direct, self.guess, self.since, self.base, self.excess = state
         self.ilu = None
 
 
@@ -232,8 +270,11 @@ class SparseEngine(Engine):
         stats = kernel_stats(model)
         states, nodes = joint_sizes(model, policy)
         size = states * nodes
-        # The kernel, and the block chain's blocks twice (the chain and its transpose) and a temporary.
-        need = stats.entries * KERNEL_BYTES_PER_ENTRY + 3 * 8 * stats.pairs * nodes * nodes
+        # The kernel (and at most DENSE_KERNEL_FILL times its entries as a dense
+        # table), the block chain's blocks three times (the chain, its
+        # transpose, a temporary) and its (node, pair, observation) table.
+        need = (stats.entries * (KERNEL_BYTES_PER_ENTRY + 8 * DENSE_KERNEL_FILL)
+                + 8 * stats.pairs * nodes * (3 * nodes + JO))
         limit, _ = memory_limit()
         if limit is not None and need > limit:
             return Assessment(False, False, f"the kernel and {stats.pairs:,} blocks of {nodes} x {nodes} would "
@@ -255,6 +296,18 @@ class SparseEngine(Engine):
                       for c, a in zip(policy.controllers, model.agents)]
         self.network = sparse_network(model, tuple(v.size for v in self.views))
         self._by_action = None
+        # The chain's buffers, one set per thread: a cached engine may serve
+        # several restarts at once in a threaded Dask worker.
+        self._local = threading.local()
+
+    def _chain(self, t):
+        """``(P, P.T)`` of joint tables ``t`` in this thread's reused buffers
+        (valid until this thread's next call)."""
+        chain = self.network.chain
+        workspace = getattr(self._local, "workspace", None)
+        if workspace is None:
+            workspace = self._local.workspace = chain.workspace()
+        return chain.matrices(t, workspace)
 
     def sizes(self) -> dict:
         k = self.network.kernel
@@ -277,10 +330,10 @@ class SparseEngine(Engine):
         """The system for the Moore tables ``moore`` (joint tables ``t``) and
         the engine's state after this E-step."""
         net = self.network
-        P, PT = net.chain.matrices(t)
+        P, PT = self._chain(t)
         if state is None:
             return self._system(P, PT, gamma, CoarseStates(P, gamma)), None
-        refresh = state.anchor is None or state.age % ANCHOR_EVERY == 0 or state.gamma != gamma
+        refresh = state.stale(gamma)
         if refresh:
             anchor, ilu = moore, IncompleteLU(P, gamma)
         else:
@@ -288,10 +341,13 @@ class SparseEngine(Engine):
             if ilu is None:  # restored from a checkpoint or sent to a worker: the same matrix again
                 ilu = IncompleteLU(net.chain.matrices(net.tables(anchor))[0], gamma)
         # Direct first after the last E-step's Krylov solves failed, until the
-        # next anchor (the caller updates the flag from the solves' reports).
+        # next anchor (the caller updates the flag, the steps and the guesses
+        # from the solves' reports).
         direct = state.direct and not refresh
         return (self._system(P, PT, gamma, ilu, direct_first=direct),
-                AnchorState(anchor, state.age + 1, gamma, ilu, direct))
+                AnchorState(anchor, state.age + 1, gamma, ilu, direct, state.guess,
+                            since=1 if refresh else state.since + 1, base=0 if refresh else state.base,
+                            excess=0 if refresh else state.excess))
 
     def messages(self, policy, scale, state=None, tol: float = MESSAGE_TOL):
         """``(joint tables, alpha^, beta^, likelihood, new state)`` over (S, JN).
@@ -309,12 +365,20 @@ class SparseEngine(Engine):
         reward = net.reward_table(t, scale.rmin, scale.span)
         start = net.initial_table(t)
         solver, new_state = self._solver(moore, t, gamma, state)
-        x_b = solver.values(reward, tol)
-        used = solver.report.method
-        x_a = solver.occupancy(start, tol)
+        guess = (None, None) if new_state is None or new_state.guess is None else new_state.guess
+        x_b = solver.values(reward, tol, guess[0])
+        first = solver.report
+        x_a = solver.occupancy(start, tol, guess[1])
         if new_state is not None:
-            new_state.direct = "direct" in (used, solver.report.method)
-        likelihood = (1 - gamma) * (float(np.sum(start * x_b)) + float(np.sum(x_a * (reward - solver.operator(x_b)))))
+            reports = (first, solver.report)
+            new_state.direct = any(r.method == "direct" for r in reports)
+            steps = sum(r.steps for r in reports if r.method == "krylov")
+            if new_state.since == 1:
+                new_state.base = steps
+            new_state.excess += max(steps - new_state.base, 0)
+            new_state.guess = (x_b, x_a)
+        residual = first.residual  # reward - A x_b, from the accuracy check
+        likelihood = (1 - gamma) * (float(np.sum(start * x_b)) + float(np.sum(x_a * residual)))
         # Both solutions are nonnegative ((I - gamma P)^-1 = sum_k gamma^k P^k
         # and the right-hand sides are); an iterative solve leaves round-off of
         # either sign where they are 0 (unreachable (state, node) pairs), which
@@ -386,7 +450,7 @@ class SparseEngine(Engine):
     def value(self, policy, gamma: float) -> float:
         net = self.network
         t = net.tables(self.moore_tables(policy))
-        P, PT = net.chain.matrices(t)
+        P, PT = self._chain(t)
         V = self._system(P, PT, gamma, CoarseStates(P, gamma)).values(net.reward_table(t), VALUE_TOL)
         return float(np.sum(net.initial_table(t) * V))
 
@@ -402,4 +466,12 @@ class SparseEngine(Engine):
         if anchor is not None:
             anchor = [(np.asarray(a["nu"], dtype=float), np.asarray(a["pi"], dtype=float),
                        np.asarray(a["lam"], dtype=float)) for a in anchor]
-        return AnchorState(anchor, doc["age"], doc.get("gamma"), direct=doc.get("direct", False))
+        shape = (self.network.S, self.network.JN)
+        guess = doc.get("guess")
+        if guess is not None:
+            guess = tuple(decode_floats(x, shape, "the sparse engine state's guess") for x in guess)
+        age = int(doc["age"])
+        # States written before warm starts: the anchor was refreshed every ANCHOR_EVERY E-steps.
+        return AnchorState(anchor, age, doc.get("gamma"), direct=doc.get("direct", False), guess=guess,
+                           since=doc.get("since", age % ANCHOR_EVERY or ANCHOR_EVERY), base=doc.get("base", 0),
+                           excess=doc.get("excess", 0))
