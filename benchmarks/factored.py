@@ -20,26 +20,43 @@ Three tables (issue 13), printed and written to ``benchmarks/results/factored.md
 
 Run ``OPENBLAS_NUM_THREADS=1 python benchmarks/factored.py`` (about 20 minutes on
 two cores; ``--quick`` for a smaller run).
+
+``--exact`` instead times **the exact factored path** (the sparse engine on the
+flattened state) and writes ``benchmarks/results/factored_exact.md``: for fire
+fighting with 2 and 3 agents and, as the flat reference, Mars rovers with
+3-node controllers (``../shared/problems/Mars.dpomdp``; skipped with a note
+if absent), the CPU time per EM iteration (E-step and M-step) over runs of
+``--iterations`` iterations from 4 random starts, with SQUAREM (the default)
+and plain EM, per iteration and per joint entry (states x joint nodes); a
+lone iteration on a random policy (no engine state: the coarse-state
+preconditioner); the Krylov steps per solve; and where an iteration's time
+goes (assembly of the chain, the two solves, the incomplete LU renewals, the
+counts).  CPU time, and the best of ``--repeat`` rounds in which every model
+takes its turn: the machine is shared, and the best round is the one least
+disturbed.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
 import decpomdp as dp
 from decpomdp.controllers import baseline_policy
-from decpomdp.em import m_step
+from decpomdp.em import em_iteration, m_step, run_em
 from decpomdp.em.restarts import start_policy
 from decpomdp.inference import reward_scale
 from decpomdp.inference.engines.factored import FactoredEngine
 
 RESULTS = Path(__file__).resolve().parent / "results"
+PROBLEMS = Path(__file__).resolve().parent.parent.parent / "shared" / "problems"
 GAMMA = 0.9
 
 
@@ -124,6 +141,149 @@ def quality(agents: int, restarts: int, iters: int, episodes: int) -> dict:
             "baseline": sim(baseline_policy(m)), "best random start": sim(best_start)}
 
 
+# -- the exact factored path ------------------------------------------------------------------
+class Phases:
+    """CPU time spent in the sparse engine's phases, by wrapping their functions."""
+
+    def __init__(self):
+        from decpomdp.inference import linear, sparse
+        from decpomdp.inference.engines import sparse as engine
+
+        self.seconds, self.calls, self.steps = defaultdict(float), defaultdict(int), []
+        self._undo = []
+        self._wrap(sparse.BlockChain, "matrices", "assembly")
+        self._wrap(linear.DiscountedSystem, "_solve", "solves", after=lambda system: self.steps.append(
+            system.report.steps))
+        self._wrap(sparse.SparseNetwork, "expected_counts", "counts")
+        self._wrap(sparse.IncompleteLU, "__init__", "incomplete LU")
+        self._wrap(engine.SparseEngine, "e_step", "E-step")
+
+    def _wrap(self, owner, name, label, after=None):
+        original = getattr(owner, name)
+
+        def timed(obj, *args, **kw):
+            t0 = time.process_time()
+            out = original(obj, *args, **kw)
+            self.seconds[label] += time.process_time() - t0
+            self.calls[label] += 1
+            if after is not None:
+                after(obj)
+            return out
+
+        setattr(owner, name, timed)
+        self._undo.append((owner, name, original))
+
+    def close(self):
+        for owner, name, original in reversed(self._undo):
+            setattr(owner, name, original)
+
+
+def exact_models():
+    # firefighting:4 (3,888 entries, 3.4 million chain nonzeros) takes about 0.3 s
+    # an iteration: its exact time is in the accuracy table.
+    models = [(f"firefighting:{n}", dp.models.firefighting(n), 2) for n in (2, 3)]
+    mars = PROBLEMS / "Mars.dpomdp"
+    if mars.exists():
+        models.append(("Mars rovers", dp.load(mars, discount=GAMMA), 3))
+    else:
+        print(f"(Mars rovers skipped: {mars} not found)")
+    return models
+
+
+def exact_round(model, nodes: int, iterations: int, starts: int) -> dict:
+    """CPU seconds per iteration of EM runs (SQUAREM, plain) and of a lone iteration."""
+    out = {}
+    for accelerate in ("squarem", "none"):
+        cpu = steps = 0
+        for seed in range(starts):
+            start = dp.random_policy(model, nodes=nodes, seed=seed)
+            t0 = time.process_time()
+            r = run_em(model, start, max_iter=iterations, tol=-1, accelerate=accelerate)
+            cpu += time.process_time() - t0
+            steps += r.e_steps
+        out[accelerate] = cpu / steps
+    start = dp.random_policy(model, nodes=nodes, seed=0)
+    em_iteration(model, start)
+    t0 = time.process_time()
+    for _ in range(5):
+        em_iteration(model, start)
+    out["lone"] = (time.process_time() - t0) / 5
+    return out
+
+
+def exact_path(iterations: int, repeat: int, starts: int = 4) -> dict:
+    models = exact_models()
+    rows = {}
+    for name, model, nodes in models:
+        p = dp.plan(model, dp.random_policy(model, nodes=nodes, seed=0))
+        sizes = p.engine.sizes()
+        rows[name] = {"model": name, "nodes": nodes, "engine": p.name, "states": p.engine.network.S,
+                      "joint nodes": p.engine.network.JN, "chain nonzeros": sizes["reachable state pairs"]
+                      * p.engine.network.JN ** 2, "rounds": []}
+        run_em(model, dp.random_policy(model, nodes=nodes, seed=0), max_iter=3, tol=-1)  # caches built
+    for _ in range(repeat):  # every model takes its turn in each round
+        for name, model, nodes in models:
+            rows[name]["rounds"].append(exact_round(model, nodes, iterations, starts))
+    for name, model, nodes in models:
+        row = rows[name]
+        row["entries"] = row["states"] * row["joint nodes"]
+        for key in ("squarem", "none", "lone"):
+            row[f"{key} s/iter"] = min(r[key] for r in row["rounds"])
+        phases = Phases()
+        try:
+            e_steps = 0
+            for seed in range(starts):
+                e_steps += run_em(model, dp.random_policy(model, nodes=nodes, seed=seed), max_iter=iterations,
+                                  tol=-1).e_steps
+        finally:
+            phases.close()
+        row["phases ms per E-step"] = {k: 1e3 * v / e_steps for k, v in phases.seconds.items()}
+        row["Krylov steps per solve"] = float(np.mean(phases.steps))
+    return rows
+
+
+def exact_table(rows) -> str:
+    lines = ["| model | states x joint nodes | chain nonzeros | EM iteration (SQUAREM) | per joint entry "
+             "| plain EM iteration | lone iteration | Krylov steps per solve |", "|" + "---|" * 8]
+    for r in rows.values():
+        lines.append(f"| {r['model']} ({r['nodes']} nodes) | {r['states']} x {r['joint nodes']} = {r['entries']:,} "
+                     f"| {r['chain nonzeros']:,} | {r['squarem s/iter'] * 1e3:.2f} ms "
+                     f"| {r['squarem s/iter'] * 1e6 / r['entries']:.2f} us | {r['none s/iter'] * 1e3:.2f} ms "
+                     f"| {r['lone s/iter'] * 1e3:.2f} ms | {r['Krylov steps per solve']:.2f} |")
+    lines += ["", "Where an E-step's time goes (ms per E-step, same runs, SQUAREM):", "",
+              "| model | assembly | solves | incomplete LU | counts | E-step |", "|---|---|---|---|---|---|"]
+    for r in rows.values():
+        ph = r["phases ms per E-step"]
+        lines.append(f"| {r['model']} | " + " | ".join(f"{ph.get(k, 0.0):.2f}" for k in
+                                                     ("assembly", "solves", "incomplete LU", "counts", "E-step"))
+                     + " |")
+    return "\n".join(lines)
+
+
+def exact_main(args) -> None:
+    out = Path(args.out if args.out != str(RESULTS / "factored") else RESULTS / "factored_exact")
+    out.parent.mkdir(parents=True, exist_ok=True)  # checked before the work
+    for suffix in (".md", ".json"):
+        out.with_suffix(suffix).touch()
+    print(f"# The exact factored path: EM iterations on the sparse engine ({args.iterations} iterations x 4 "
+          f"starts, best of {args.repeat} rounds, CPU time)\n", flush=True)
+    rows = exact_path(args.iterations, args.repeat)
+    table = exact_table(rows)
+    print(table)
+    command = f"OPENBLAS_NUM_THREADS=1 python benchmarks/factored.py --exact --iterations {args.iterations} " \
+              f"--repeat {args.repeat}"
+    out.with_suffix(".json").write_text(json.dumps({"gamma": GAMMA, "rows": list(rows.values())}, indent=1) + "\n")
+    out.with_suffix(".md").write_text(
+        "# The exact factored path: EM iterations on the sparse engine (gamma 0.9)\n\n"
+        f"`{command}` (2 shared cores, {os.environ.get('OPENBLAS_NUM_THREADS', 'default')} BLAS thread(s)).\n\n"
+        f"CPU time per EM iteration (E-step and M-step) over `run_em` runs of {args.iterations} iterations from "
+        "random starts 0-3 (`tol=-1`), the best of the rounds, each model in turn in each round. Lone iteration: "
+        "`em_iteration` of random start 0, no engine state. Fire fighting's state is flattened; Mars rovers is "
+        "the flat reference the issue compares with (about 10 ms for its 2,304 joint entries).\n\n"
+        + table + "\n")
+    print(f"\nwritten {out.with_suffix('.md')} and {out.with_suffix('.json')}")
+
+
 def fit_exponent(rows) -> float:
     n = np.log([r["agents"] for r in rows])
     t = np.log([r["factored s/iter"] for r in rows])
@@ -139,7 +299,12 @@ def main(argv=None) -> None:
     ap.add_argument("--quick", action="store_true", help="fewer starts, iterations, sizes and episodes")
     ap.add_argument("--episodes", type=int, default=20000)
     ap.add_argument("--out", default=str(RESULTS / "factored"), help="path stem of the .md and .json written")
+    ap.add_argument("--exact", action="store_true", help="only the exact factored path's iteration times")
+    ap.add_argument("--iterations", type=int, default=60, help="iterations per run (--exact)")
+    ap.add_argument("--repeat", type=int, default=5, help="rounds; the best is reported (--exact)")
     args = ap.parse_args(argv)
+    if args.exact:
+        return exact_main(args)
     quick = args.quick
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)  # checked before the work

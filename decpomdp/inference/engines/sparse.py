@@ -11,14 +11,16 @@ each original table are the Moore counts summed over the entries that use
 it (every Moore entry uses exactly one entry of each table).
 
 In an EM run the engine's state (:class:`AnchorState`) keeps the incomplete
-LU of a recent policy (the *anchor*, refreshed every :data:`ANCHOR_EVERY`
-E-steps) as the preconditioner of the message solves; a lone E-step uses
-the chain averaged over nodes instead.  Where the Krylov solves fail (long
+LU of a recent policy (the *anchor*, renewed every :data:`ANCHOR_EVERY`
+E-steps, or sooner once the solves have taken :data:`STALE_STEPS` Krylov
+steps more than they did on it) as the preconditioner of the message
+solves, and the last E-step's solutions as their starting points; a lone
+E-step uses the chain averaged over nodes instead.  Where the Krylov solves fail (long
 horizons: discounts near 1) and the linear-solve layer falls back to a
 sparse LU, the state remembers it and solves directly first until the next
-anchor.  The state saves the anchor's tables, so a run resumed from a
-checkpoint refactorises the same matrix and follows the uninterrupted
-trajectory bit for bit.
+anchor.  The state saves the anchor's tables and the starting points, so a
+run resumed from a checkpoint refactorises the same matrix and follows the
+uninterrupted trajectory bit for bit.
 """
 
 from __future__ import annotations
