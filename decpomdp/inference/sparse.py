@@ -47,7 +47,9 @@ KERNEL_BYTES_PER_ENTRY = 80
 #: table when it has at most this many times the combinations that occur ...
 DENSE_OBS_FILL = 4
 #: ... and over actions too, through a dense (action, pair, observation)
-#: table, when that has at most this many times the kernel's entries.
+#: table, when that has at most this many times the kernel's entries (fire
+#: fighting with 3 agents: 4.7): a dense product costs far less per entry
+#: than a sparse product and a scatter.
 DENSE_KERNEL_FILL = 8
 
 
@@ -218,11 +220,6 @@ class BlockChain:
             # Combinations are sorted by pair: the first of each pair starts its segment.
             self._combo_starts = np.flatnonzero(np.r_[True, combo_pair[1:] != combo_pair[:-1]])
             self._single = combos.size == pairs.size
-
-    def workspace_bytes(self) -> int:
-        """Bytes of the buffers a :meth:`workspace` holds."""
-        table = self.JN * self.n_blocks * self.JO if self.layout != "segments" else 0
-        return 8 * (table + self.n_blocks * self.JN * self.JN)
 
     def workspace(self) -> dict:
         """Buffers for :meth:`blocks` and :meth:`matrices` to reuse across iterations.

@@ -56,8 +56,10 @@ MIN_SIZE_FACTORED = 100
 #: (``python benchmarks/preconditioners.py`` measures the steps against the age) ...
 ANCHOR_EVERY = 25
 #: ... and once the Krylov steps beyond the anchor's first E-step's, summed
-#: over its E-steps, exceed this many (about the cost of a new incomplete LU
-#: in steps: fire fighting with 3 agents, ``python benchmarks/factored.py --exact``).
+#: over its E-steps, exceed this many: a new incomplete LU costs the time of
+#: some 20 to 40 steps on fire fighting with 3 agents and on Mars rovers, and
+#: 15, 25 and 40 measured within the machine's noise of each other
+#: (``python benchmarks/factored.py --exact`` times the runs).
 STALE_STEPS = 40
 
 
@@ -273,8 +275,8 @@ class SparseEngine(Engine):
         states, nodes = joint_sizes(model, policy)
         size = states * nodes
         # The kernel (and at most DENSE_KERNEL_FILL times its entries as a dense
-        # table), the block chain's blocks three times (the chain, its
-        # transpose, a temporary) and its (node, pair, observation) table.
+        # table), the block chain's blocks three times (the reused buffer, the
+        # transpose, the anchor's) and its (node, pair, observation) table.
         need = (stats.entries * (KERNEL_BYTES_PER_ENTRY + 8 * DENSE_KERNEL_FILL)
                 + 8 * stats.pairs * nodes * (3 * nodes + JO))
         limit, _ = memory_limit()
