@@ -80,13 +80,17 @@ def main(argv=None) -> int:
     parser.add_argument("--at", type=int, nargs="+", default=[0, 1000, 2000], help="iterations of the run")
     parser.add_argument("--age", type=int, default=25, help="age of the older ILU anchor (iterations)")
     parser.add_argument("--tol", type=float, default=MESSAGE_TOL)
-    parser.add_argument("--drop-tol", type=float, default=IncompleteLU.DROP_TOL, help="of the ILU")
-    parser.add_argument("--fill-factor", type=float, default=IncompleteLU.FILL_FACTOR, help="of the ILU")
+    parser.add_argument("--drop-tol", type=float, help="of the ILU (default: the engine's, by the chain's density)")
+    parser.add_argument("--fill-factor", type=float, help="of the ILU (default: the engine's)")
     parser.add_argument("--eig", action="store_true", help="also the chain's leading eigenvalues")
     parser.add_argument("--accuracy", action="store_true", help="also the likelihood's error against the tolerance")
     args = parser.parse_args(argv)
 
-    IncompleteLU.DROP_TOL, IncompleteLU.FILL_FACTOR = args.drop_tol, args.fill_factor
+    # A flag given sets the factors of sparse and of dense chains alike.
+    if args.drop_tol is not None:
+        IncompleteLU.DROP_TOL = IncompleteLU.DENSE_DROP_TOL = args.drop_tol
+    if args.fill_factor is not None:
+        IncompleteLU.FILL_FACTOR = IncompleteLU.DENSE_FILL_FACTOR = args.fill_factor
     path = PROBLEMS / args.model
     if not path.is_file():
         print(f"error: {path} not found", file=sys.stderr)
@@ -99,9 +103,14 @@ def main(argv=None) -> int:
            callback=lambda record, policy: policies.__setitem__(record.iteration, policy)
            if record.iteration in wanted else None)
 
+    engine = dp.plan(model, policies[min(policies)], "sparse").engine
+    chain = engine.network.chain
+    dense = chain.n_blocks > IncompleteLU.DENSE_CHAIN * engine.network.S ** 2  # the share of the chain stored
+    drop_tol, fill = ((IncompleteLU.DENSE_DROP_TOL, IncompleteLU.DENSE_FILL_FACTOR) if dense
+                      else (IncompleteLU.DROP_TOL, IncompleteLU.FILL_FACTOR))
     print(f"{args.model}, {args.nodes} nodes, EM from random_policy(seed 0); Krylov solves to {args.tol:g}; "
-          f"operator products per message, values / occupancy; ILU drop_tol {args.drop_tol:g}, "
-          f"fill_factor {args.fill_factor:g}")
+          f"operator products per message, values / occupancy; ILU drop_tol {drop_tol:g}, "
+          f"fill_factor {fill:g} ({'dense' if dense else 'sparse'} chain)")
     header = (f"{'iteration':>9s} {'none':>9s} {'coarse':>9s} {'ILU, same':>10s} "
               f"{f'ILU, {args.age} old':>12s} {'ILU ms':>7s} {'ILU fill':>9s}"
               + ("  eig>0.6  node-constant share" if args.eig else ""))

@@ -172,6 +172,13 @@ def test_checkpoints_are_written_when_due_and_refuse_other_settings(tmp_path):
     bad.write_text('{"format": "decpomdp-checkpoint/1", "settings": {}}')
     with pytest.raises(CheckpointError, match="malformed"):
         load_checkpoint(bad)
+    # A model signature or meta that is not an object (found by tests/test_hostile_fuzz_solve.py).
+    for key, what in (("model", "NoneType"), ("meta", "list")):
+        doc[key] = None if key == "model" else []
+        bad.write_text(json.dumps(doc))
+        with pytest.raises(CheckpointError, match=f'bad.json: malformed checkpoint \\("{key}" is {what}, not an object'):
+            load_checkpoint(bad)
+        doc = json.loads(path.read_text())
 
 
 def test_restart_k_starts_from_the_kth_seed_child_whatever_the_number_of_restarts():

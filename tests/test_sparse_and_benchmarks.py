@@ -115,6 +115,8 @@ def test_preconditioned_solves_equal_dense_solves(problems, name, nodes):
     anchor = net.tables(_moore(dp.random_policy(m, nodes=nodes, seed=50)))  # another policy's incomplete LU
     solvers = _solvers(net, t, 0.9, anchor)
     assert [type(s.preconditioner).__name__ for s in solvers] == ["CoarseStates", "NoneType", "IncompleteLU"]
+    # Dec-Tiger's chain is wholly stored (coarser factors), box pushing's is 10% stored.
+    assert solvers[2].preconditioner.drop_tol == {"dectiger": 1e-2, "boxPushingUAI07": 1e-3}[name]
     for solver in solvers:
         np.testing.assert_allclose(solver.values(b).ravel(), np.linalg.solve(A, b.ravel()), atol=1e-11)
         np.testing.assert_allclose(solver.occupancy(b).ravel(), np.linalg.solve(A.T, b.ravel()), atol=1e-11)

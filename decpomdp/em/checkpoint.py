@@ -216,11 +216,17 @@ def load_checkpoint(path) -> Checkpoint:
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise CheckpointError(f"{path}: expected \"format\": \"{FORMAT}\", found {found!r}")
+    if not isinstance(doc.get("model"), dict):
+        raise CheckpointError(f"{path}: malformed checkpoint (\"model\" is {type(doc.get('model')).__name__}, "
+                              "not an object)")
+    meta = doc.get("meta", {})
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path}: malformed checkpoint (\"meta\" is {type(meta).__name__}, not an object)")
     try:
         finished = {int(d["restart"]): run_from_dict(d) for d in doc["finished"]}
         partial = {int(d["restart"]): state_from_dict(d) for d in doc["partial"]}
         return Checkpoint(Settings.from_dict(doc["settings"]), doc["model"], finished, partial,
-                          float(doc["elapsed"]), int(doc.get("every", DEFAULT_CHECKPOINT_EVERY)), doc.get("meta", {}))
+                          float(doc["elapsed"]), int(doc.get("every", DEFAULT_CHECKPOINT_EVERY)), meta)
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, (CheckpointError, SettingsError)):
             raise CheckpointError(f"{path}: {exc}") from None

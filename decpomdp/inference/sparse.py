@@ -321,18 +321,32 @@ class IncompleteLU:
     :class:`decpomdp.inference.engines.sparse.SparseEngine`).
     ``scipy.sparse.linalg.spilu`` with ``drop_tol=1e-3``, ``fill_factor=5``,
     the balance of steps against fill measured by
-    ``python benchmarks/preconditioners.py [--drop-tol D --fill-factor F]``.
+    ``python benchmarks/preconditioners.py [--drop-tol D --fill-factor F]``
+    (Mars rovers: 10 steps per message, 19 with ``1e-2``).  A chain with more
+    than :attr:`DENSE_CHAIN` of its entries stored (fire fighting: 29%) takes
+    ``drop_tol=1e-2``, ``fill_factor=2``: there the finer factors of a
+    random policy hold more entries than the chain itself and cost two
+    matrix products an application, and the coarser ones take one more
+    Krylov step but less time (fire fighting with 3 agents: 4.60 against
+    5.17 ms per EM iteration; box pushing, 10%, 2.16 against 2.00 ms).
     """
 
     DROP_TOL = 1e-3
     FILL_FACTOR = 5
+    DENSE_CHAIN = 0.2
+    DENSE_DROP_TOL = 1e-2
+    DENSE_FILL_FACTOR = 2
 
     def __init__(self, matrix, gamma: float):
         n = matrix.shape[0]
         system = (sp.identity(n, format="csc") - gamma * matrix.tocsc()).tocsc()
+        dense = matrix.nnz > self.DENSE_CHAIN * n * n
+        #: The factorisation's settings, by the chain's density.
+        self.drop_tol, self.fill_factor = ((self.DENSE_DROP_TOL, self.DENSE_FILL_FACTOR) if dense
+                                           else (self.DROP_TOL, self.FILL_FACTOR))
         # No pivoting: I - gamma P is diagonally dominant by rows, which
         # elimination preserves, so the diagonal is always a safe pivot.
-        self._ilu = spla.spilu(system, drop_tol=self.DROP_TOL, fill_factor=self.FILL_FACTOR, diag_pivot_thresh=0.0)
+        self._ilu = spla.spilu(system, drop_tol=self.drop_tol, fill_factor=self.fill_factor, diag_pivot_thresh=0.0)
 
     def apply(self, y, transpose: bool = False):
         """``(LU)^-1 y`` (``(LU)^-T y`` for the transposed system), ``y`` of shape (S, JN)."""
