@@ -74,7 +74,7 @@ def sizes(policy) -> list:
 
 
 def kinds(policy) -> list:
-    from decpomdp.controllers import Mealy, check_periodic
+    from decpomdp.controllers import Mealy
     out = []
     for c in policy.controllers:
         if isinstance(c, Mealy):

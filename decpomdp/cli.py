@@ -18,6 +18,7 @@ for another model) are one line each on stderr.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import signal
 import sys
@@ -261,16 +262,14 @@ def _progress_mode(args) -> str:
     if args.quiet:
         return "none"
     mode = args.progress
+    if mode in ("auto", "bar"):
+        has_tqdm = importlib.util.find_spec("tqdm") is not None
     if mode == "auto":
-        try:
-            import tqdm  # noqa: F401
-        except ImportError:
+        if not has_tqdm:
             return "lines"
         return "bar" if sys.stderr.isatty() else "lines"
     if mode == "bar":
-        try:
-            import tqdm  # noqa: F401
-        except ImportError:
+        if not has_tqdm:
             print("decpomdp solve: tqdm is not installed (pip install 'decpomdp[progress]'); plain lines instead",
                   file=sys.stderr)
             return "lines"

@@ -209,9 +209,9 @@ def _reserve_headers(lines: _Lines, header: dict, lineno: int) -> None:
     S, n, O = value("NumOfStates"), value("NumOfAgents"), value("NumOfObservations")
     actions = header.get("NumOfActions", (0, ""))[1].split(":")[: n if "NumOfAgents" in header else None]
     counts = []
-    for field in actions:
+    for count in actions:
         try:
-            counts.append(max(int(field), 1))
+            counts.append(max(int(count), 1))
         except ValueError:
             counts.append(1)
     all_actions = sum(counts) + max(n - len(counts), 0)  # agents not listed yet: one action each

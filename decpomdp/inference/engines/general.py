@@ -157,10 +157,10 @@ class SeriesEngine(DenseEngine):
     def value_table(self, policy, gamma: float) -> np.ndarray:
         net = self.network
         tables = net.step_tables(policy)
-        matrix = None
-        if net.size <= DENSE_MAX:  # the direct fallback
-            def matrix():
-                return net.transition_matrix(*tables).reshape(net.size, net.size)
+        def explicit():
+            return net.transition_matrix(*tables).reshape(net.size, net.size)
+
+        matrix = explicit if net.size <= DENSE_MAX else None  # the direct fallback
         system = DiscountedSystem(gamma, net.shape, lambda x: net.backup(*tables, x),
                                   lambda x: net.forward(*tables, x), matrix=matrix,
                                   methods=("krylov", "direct", "fixed_point") if matrix else ("krylov", "fixed_point"))
