@@ -107,6 +107,20 @@ def test_block_chain_equals_the_kernel_steps(problems, name, nodes, layout):
     assert net.chain.n_blocks == int(reach.sum())
 
 
+@pytest.mark.parametrize("spec", ["meeting:3", "recycling-team:3"])
+def test_block_chain_with_one_observation_per_pair_equals_the_kernel_steps(spec):
+    """The ``segments`` layout without segment sums (one joint observation per reachable pair)."""
+    m = dp.models.get(spec)
+    policy = dp.random_policy(m, nodes=2, seed=3)
+    net = sparse.sparse_network(m, tuple(c.size for c in policy.controllers))
+    assert net.chain.layout == "segments" and net.chain._single
+    t = net.tables(_moore(policy))
+    P, PT = net.chain.matrices(t, net.chain.workspace())
+    dense = _joint_chain_dense(net, t)
+    np.testing.assert_allclose(P.toarray(), dense, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(PT.toarray(), dense.T, rtol=0, atol=1e-15)
+
+
 @pytest.mark.parametrize("name,nodes", [("dectiger", (2, 2)), ("boxPushingUAI07", (2, 2))])
 def test_preconditioned_solves_equal_dense_solves(problems, name, nodes):
     m, policy, net, t = _network(problems, name, nodes, seed=5)
