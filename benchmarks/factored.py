@@ -261,7 +261,7 @@ def exact_table(rows) -> str:
 
 
 def exact_main(args) -> None:
-    out = Path(args.out if args.out != str(RESULTS / "factored") else RESULTS / "factored_exact")
+    out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)  # checked before the work
     for suffix in (".md", ".json"):
         out.with_suffix(suffix).touch()
@@ -298,11 +298,14 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer starts, iterations, sizes and episodes")
     ap.add_argument("--episodes", type=int, default=20000)
-    ap.add_argument("--out", default=str(RESULTS / "factored"), help="path stem of the .md and .json written")
+    ap.add_argument("--out", help="path stem of the .md and .json written (default benchmarks/results/factored, "
+                    "or factored_exact with --exact)")
     ap.add_argument("--exact", action="store_true", help="only the exact factored path's iteration times")
     ap.add_argument("--iterations", type=int, default=60, help="iterations per run (--exact)")
     ap.add_argument("--repeat", type=int, default=5, help="rounds; the best is reported (--exact)")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = str(RESULTS / ("factored_exact" if args.exact else "factored"))
     if args.exact:
         return exact_main(args)
     quick = args.quick

@@ -103,14 +103,13 @@ def main(argv=None) -> int:
            callback=lambda record, policy: policies.__setitem__(record.iteration, policy)
            if record.iteration in wanted else None)
 
-    engine = dp.plan(model, policies[min(policies)], "sparse").engine
-    chain = engine.network.chain
-    dense = chain.n_blocks > IncompleteLU.DENSE_CHAIN * engine.network.S ** 2  # the share of the chain stored
-    drop_tol, fill = ((IncompleteLU.DENSE_DROP_TOL, IncompleteLU.DENSE_FILL_FACTOR) if dense
-                      else (IncompleteLU.DROP_TOL, IncompleteLU.FILL_FACTOR))
+    first = policies[min(policies)]
+    engine = dp.plan(model, first, "sparse").engine
+    drop_tol, fill = IncompleteLU.settings(engine.network.chain.matrices(engine.network.tables(
+        engine.moore_tables(first)))[0])  # by the chain's density
     print(f"{args.model}, {args.nodes} nodes, EM from random_policy(seed 0); Krylov solves to {args.tol:g}; "
           f"operator products per message, values / occupancy; ILU drop_tol {drop_tol:g}, "
-          f"fill_factor {fill:g} ({'dense' if dense else 'sparse'} chain)")
+          f"fill_factor {fill:g}")
     header = (f"{'iteration':>9s} {'none':>9s} {'coarse':>9s} {'ILU, same':>10s} "
               f"{f'ILU, {args.age} old':>12s} {'ILU ms':>7s} {'ILU fill':>9s}"
               + ("  eig>0.6  node-constant share" if args.eig else ""))

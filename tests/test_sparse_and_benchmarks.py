@@ -90,6 +90,7 @@ def test_block_chain_equals_the_kernel_steps(problems, name, nodes, layout):
     m, policy, net, t = _network(problems, name, nodes, seed=4)
     assert net.chain.layout == layout
     P, PT = net.chain.matrices(t)
+    assert P.data.flags.c_contiguous  # else scipy copies the blocks at every product
     dense = _joint_chain_dense(net, t)
     np.testing.assert_allclose(P.toarray(), dense, rtol=0, atol=1e-15)
     np.testing.assert_allclose(PT.toarray(), dense.T, rtol=0, atol=1e-15)
@@ -116,6 +117,7 @@ def test_block_chain_with_one_observation_per_pair_equals_the_kernel_steps(spec)
     assert net.chain.layout == "segments" and net.chain._single
     t = net.tables(_moore(policy))
     P, PT = net.chain.matrices(t, net.chain.workspace())
+    assert P.data.flags.c_contiguous  # else scipy copies the blocks at every product
     dense = _joint_chain_dense(net, t)
     np.testing.assert_allclose(P.toarray(), dense, rtol=0, atol=1e-15)
     np.testing.assert_allclose(PT.toarray(), dense.T, rtol=0, atol=1e-15)

@@ -238,16 +238,19 @@ class BlockChain:
     def blocks(self, t: "JointTables", workspace: dict | None = None):
         """``(n_blocks, JN, JN)``: each reachable pair's table ``[n, m]``, into
         ``workspace`` (from :meth:`workspace`) if given."""
-        ws = workspace if workspace is not None else self.workspace()
-        out = ws["blocks"]
         lam_nom = t.lam.reshape(self.JN, self.JO, self.JN).transpose(2, 1, 0)  # [n, o, m]
         if self.layout == "segments":
             c = self._weights @ t.pi  # [(pair, o), n] = sum_a K pi
-            g = c[:, :, None] * lam_nom.transpose(1, 0, 2)[self.combo_obs]
+            # Contiguous [o, n, m] (small), so that the products below are
+            # C-ordered: scipy copies strided block data at every product.
+            lam_onm = np.ascontiguousarray(lam_nom.transpose(1, 0, 2))
+            out = None if workspace is None else workspace["blocks"]
             if self._single:
-                return g
+                return np.multiply(c[:, :, None], lam_onm[self.combo_obs], out=out)
+            g = c[:, :, None] * lam_onm[self.combo_obs]
             return np.add.reduceat(g, self._combo_starts, axis=0, out=out)
-        table = ws["table"]  # [n, (pair, o)] = sum_a pi K
+        ws = workspace if workspace is not None else self.workspace()
+        out, table = ws["blocks"], ws["table"]  # table: [n, (pair, o)] = sum_a pi K
         if self.layout == "dense":
             np.matmul(t.pi.T, self._kernel_table, out=table)
         else:
@@ -327,8 +330,9 @@ class IncompleteLU:
     ``drop_tol=1e-2``, ``fill_factor=2``: there the finer factors of a
     random policy hold more entries than the chain itself and cost two
     matrix products an application, and the coarser ones take one more
-    Krylov step but less time (fire fighting with 3 agents: 4.60 against
-    5.17 ms per EM iteration; box pushing, 10%, 2.16 against 2.00 ms).
+    Krylov step but less time (``python benchmarks/factored.py --exact`` just
+    before and after this rule: fire fighting with 3 agents 5.13 and 4.14 ms
+    per EM iteration).
     """
 
     DROP_TOL = 1e-3
@@ -337,13 +341,18 @@ class IncompleteLU:
     DENSE_DROP_TOL = 1e-2
     DENSE_FILL_FACTOR = 2
 
+    @classmethod
+    def settings(cls, matrix) -> tuple:
+        """``(drop_tol, fill_factor)`` for the chain ``matrix``, by its density."""
+        n = matrix.shape[0]
+        if matrix.nnz > cls.DENSE_CHAIN * n * n:
+            return cls.DENSE_DROP_TOL, cls.DENSE_FILL_FACTOR
+        return cls.DROP_TOL, cls.FILL_FACTOR
+
     def __init__(self, matrix, gamma: float):
         n = matrix.shape[0]
         system = (sp.identity(n, format="csc") - gamma * matrix.tocsc()).tocsc()
-        dense = matrix.nnz > self.DENSE_CHAIN * n * n
-        #: The factorisation's settings, by the chain's density.
-        self.drop_tol, self.fill_factor = ((self.DENSE_DROP_TOL, self.DENSE_FILL_FACTOR) if dense
-                                           else (self.DROP_TOL, self.FILL_FACTOR))
+        self.drop_tol, self.fill_factor = self.settings(matrix)
         # No pivoting: I - gamma P is diagonally dominant by rows, which
         # elimination preserves, so the diagonal is always a safe pivot.
         self._ilu = spla.spilu(system, drop_tol=self.drop_tol, fill_factor=self.fill_factor, diag_pivot_thresh=0.0)
