@@ -7,7 +7,9 @@ with custom clusters) sequentially and without a time limit, and writes for
 each the value and policy of every restart, every record of every history
 (all columns but the seconds) and the checkpoint the solve leaves (its clock
 removed).  ``--compare FILE`` reruns them and reports every difference from
-a fingerprint recorded earlier, with the first record that differs.
+a fingerprint recorded earlier, with the first record that differs; keys
+added since are listed, not counted, and the stop labels of earlier versions
+are read as :meth:`decpomdp.runs.StopReason.read` reads them.
 
 Usage::
 
@@ -82,22 +84,32 @@ def fingerprint(name: str) -> dict:
     return out
 
 
-def differences(old, new, where: str = "") -> list:
-    """Paths where two JSON-like values differ (floats compared exactly)."""
+#: Stop labels of fingerprints recorded before decpomdp.runs.StopReason, as they read now.
+LEGACY_STOPS = {"mbdp": "finished", "grown": "finished", "open-loop": "finished"}
+
+
+def differences(old, new, where: str = "", added=None) -> list:
+    """Paths where two JSON-like values differ (floats compared exactly).  Keys only in ``new``
+    (what a later version adds) are collected in ``added``, not counted as differences."""
     if isinstance(old, dict) and isinstance(new, dict):
         out = []
         for k in sorted(set(old) | set(new), key=str):
-            if k not in old or k not in new:
+            if k not in old and added is not None:
+                added.add(k)
+            elif k not in old or k not in new:
                 out.append(f"{where}.{k}: only in {'new' if k in new else 'old'}")
+            elif k == "stopped" and isinstance(old[k], str):
+                if LEGACY_STOPS.get(old[k], old[k]) != new[k]:
+                    out.append(f"{where}.{k}: {old[k]!r} before, {new[k]!r} now")
             else:
-                out += differences(old[k], new[k], f"{where}.{k}")
+                out += differences(old[k], new[k], f"{where}.{k}", added)
         return out
     if isinstance(old, list) and isinstance(new, list):
         if len(old) != len(new):
             return [f"{where}: {len(old)} entries before, {len(new)} now"]
         out = []
         for i, (a, b) in enumerate(zip(old, new)):
-            out += differences(a, b, f"{where}[{i}]")
+            out += differences(a, b, f"{where}[{i}]", added)
             if out:
                 break  # the first differing entry is enough
         return out
@@ -118,12 +130,15 @@ def main(argv=None) -> int:
         return 0
     before = json.loads(Path(args.compare).read_text())
     failed = 0
+    added: set = set()
     for name in names:
-        diff = differences(json.loads(json.dumps(before[name])), json.loads(json.dumps(fingerprint(name))))
+        diff = differences(json.loads(json.dumps(before[name])), json.loads(json.dumps(fingerprint(name))), "",
+                           added)
         if diff:
             failed += 1
             print(f"  {name}: {len(diff)} difference(s), first: {diff[0]}")
-    print(f"{len(names) - failed} of {len(names)} solves unchanged")
+    print(f"{len(names) - failed} of {len(names)} solves unchanged"
+          + (f" (keys added since: {', '.join(sorted(added))})" if added else ""))
     return 1 if failed else 0
 
 

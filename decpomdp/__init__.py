@@ -1,7 +1,8 @@
 """decpomdp: multi-agent planning as probabilistic inference.
 
 Models are two-slice DBNs of named factors; policies are stochastic
-finite-state controllers; EM (Kumar & Zilberstein, UAI 2010) plans them.
+finite-state controllers; EM (Kumar & Zilberstein, UAI 2010) and the other
+planners plan them; the solver runs any planner's restarts.
 
 Examples
 --------
@@ -12,7 +13,7 @@ Examples
 True
 """
 
-from . import dbn, em, inference, models
+from . import dbn, em, inference, models, planners, runs, solver
 # modelling
 from .dbn import Factor, Variable
 from .models import Agent, DecPOMDP
@@ -21,13 +22,16 @@ from .models import load, save
 # policies
 from .controllers import FSC, Controller, JointPolicy, Mealy, random_policy
 # computing
-from .em import Settings, e_step, solve
+from .em import e_step
 from .inference import Plan, evaluate, plan, simulate, value_function
+from .planners import planner_names, register_planner
+from .solver import Settings, solve
 # errors
 from .controllers import PolicyError
 from .controllers.joint import PolicyWarning
 from .dbn import FactorError, NetworkError
-from .em import CheckpointError, SettingsError
+from .planners import PlannerError
+from .solver import CheckpointError, SettingsError
 from .files import ResourceError
 from .inference import EngineError, EvaluationError
 from .models import DpomdpParseError, ModelError, NdpomdpParseError, NdpomdpWarning
@@ -55,6 +59,8 @@ __all__ = [
     "e_step",
     "evaluate",
     "plan",
+    "planner_names",
+    "register_planner",
     "simulate",
     "solve",
     "value_function",
@@ -68,6 +74,7 @@ __all__ = [
     "NdpomdpParseError",
     "NdpomdpWarning",
     "NetworkError",
+    "PlannerError",
     "PolicyError",
     "PolicyWarning",
     "ResourceError",
@@ -77,4 +84,7 @@ __all__ = [
     "em",
     "inference",
     "models",
+    "planners",
+    "runs",
+    "solver",
 ]

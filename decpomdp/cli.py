@@ -1,7 +1,7 @@
 """The ``decpomdp`` command line.
 
-Subcommands: ``info``, ``evaluate``, ``simulate``, ``solve``, ``plot``,
-``draw`` and ``bench``.  MODEL is a built-in name (``decpomdp info --list``)
+Subcommands: ``info``, ``evaluate``, ``simulate``, ``solve``, ``plot`` and
+``draw``.  MODEL is a built-in name (``decpomdp info --list``)
 or a model file (``.dpomdp``, ``.dpomdp.gz``, ``.ndpomdp``).
 
 Exit status: 0 success; 1 an unexpected error (with a traceback); 2 bad
@@ -29,14 +29,15 @@ from pathlib import Path
 from .controllers import JointPolicy, PolicyError, random_policy
 from .controllers.joint import file_notes
 from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot, DBN_SIZE
-from .em import Checkpointer, Execution, Settings, load_checkpoint, read_result, solve, write_result
-from .em.accelerate import ACCELERATORS
-from .em.settings import ALGORITHMS, TIME_LIMIT_RESTARTS
+from .em import ACCELERATORS
 from .files import check_writable
 from .inference import METHODS, evaluate, plan, simulate
 from .inference.factored import parse_clusters
 from .models import registry as models
+from .planners import PlannerError
 from .plot import plot_result
+from .solver import (Checkpointer, Execution, Settings, algorithm_names, load_checkpoint, read_result, solve,
+                     write_result)
 
 #: Exit status for bad input (unreadable file, malformed model or policy).
 EXIT_INPUT = 2
@@ -288,13 +289,9 @@ def _cmd_solve(args) -> int:
         stop.restore()
 
 
-#: ``decpomdp solve`` options that are :class:`~decpomdp.em.Settings` fields.
-SETTING_OPTIONS = ("nodes", "restarts", "seed", "max_iter", "tol", "floor", "method", "discount", "accelerate",
-                   "algorithm", "clusters", "episodes")
-
-
 def _solve(args, stop) -> int:
-    given = {k: getattr(args, k) for k in SETTING_OPTIONS if getattr(args, k) is not None}
+    # Every Settings field is an option of the same name (--max-iter for max_iter).
+    given = {k: getattr(args, k) for k in Settings.fields() if getattr(args, k) is not None}
     if "clusters" in given:
         given["clusters"] = parse_clusters(given["clusters"])
     ck = None
@@ -316,9 +313,7 @@ def _solve(args, stop) -> int:
         if not spec:
             print("decpomdp solve: MODEL is required (or --resume CHECKPOINT)", file=sys.stderr)
             return EXIT_INPUT
-        if args.time_limit is not None and "restarts" not in given:
-            given["restarts"] = TIME_LIMIT_RESTARTS  # restarts until the time is up
-        settings = Settings(**given)
+        settings = Settings.build(args.time_limit, **given)  # a time limit alone: restarts until then
     # Fail now, not after hours of solving: where results go, and how often progress is shown.
     ck_path = args.checkpoint or args.resume
     if args.every < 0:
@@ -360,6 +355,7 @@ def _solve(args, stop) -> int:
         stop.check()
         return False
 
+    failure = None
     try:
         result = solve(model, settings, callback=on_record, workers=args.workers, scheduler=args.scheduler,
                        checkpoint=writer, resume=ck, on_restart=progress.restart_done, time_limit=args.time_limit)
@@ -367,12 +363,22 @@ def _solve(args, stop) -> int:
         progress.close(False)
         print(f"decpomdp solve: error: {exc}", file=sys.stderr)
         return EXIT_DEPENDENCY
+    except PlannerError as exc:
+        if exc.result is None:
+            raise
+        failure, result = exc, exc.result
     # From here on a signal is only counted: the results are written whole.
     stop.armed = False
     interrupted = result.interrupted or stop.count > 0
     progress.close(interrupted)
     if args.out:
         write_result(args.out, result, model, spec, settings)
+    if failure is not None:
+        print(f"decpomdp solve: error: {failure}", file=sys.stderr)
+        print(f"decpomdp solve: the best of the restarts that ran has value {result.value!r}"
+              + (f", written to {args.out}" if args.out else "") + (f"; the finished restarts are in {ck_path}"
+              if ck_path else ""), file=sys.stderr)
+        return EXIT_INPUT
     if interrupted:
         best = result.best
         what = "best policy so far" if result.interrupted else "solve had finished; best policy"
@@ -464,44 +470,6 @@ def _write_text(out: str, text: str) -> int:
     return 0
 
 
-def find_bench_script(name: str = "paper"):
-    """``benchmarks/<name>.py`` of a repository checkout: the current directory's, else the
-    one beside the installed package (an editable install); None if neither exists."""
-    candidates = [Path.cwd() / "benchmarks" / f"{name}.py",
-                  Path(__file__).resolve().parent.parent / "benchmarks" / f"{name}.py"]
-    return next((p for p in candidates if p.is_file()), None)
-
-
-def _cmd_bench(args) -> int:
-    import runpy
-
-    script = find_bench_script(args.suite)
-    if script is None:
-        print(f"decpomdp bench {args.suite}: error: benchmarks/{args.suite}.py not found (looked in "
-              f"{Path.cwd() / 'benchmarks'} and beside the package); `decpomdp bench` runs the benchmark "
-              f"scripts of a repository checkout", file=sys.stderr)
-        return EXIT_INPUT
-    argv = [str(script)]
-    if args.out:
-        argv += ["--out", args.out]
-    if args.restarts is not None:
-        argv += ["--restarts", str(args.restarts)]
-    if args.quick:
-        argv.append("--quick")
-    argv += [a for a in args.rest if a != "--"]
-    saved_argv, saved_path = sys.argv[:], sys.path[:]
-    sys.argv = argv
-    sys.path.insert(0, str(script.parent))
-    try:
-        runpy.run_path(str(script), run_name="__main__")
-    except SystemExit as exc:
-        code = exc.code
-        return code if isinstance(code, int) else (0 if code is None else 1)
-    finally:
-        sys.argv, sys.path[:] = saved_argv, saved_path
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="decpomdp", description="DEC-POMDP planning as probabilistic inference",
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXIT_STATUS_HELP)
@@ -569,9 +537,12 @@ interruption:
                    help=f"relative likelihood change that stops a run (default {default('tol'):g}; negative: never)")
     p.add_argument("--floor", type=float, default=None,
                    help="probability floor for controller tables, in [0, 1) (default 0: off)")
-    p.add_argument("--algorithm", choices=list(ALGORITHMS), default=None,
-                   help=f"per restart: em (EM alone, the paper's) or improve (EM, then deterministic improvement "
-                        f"sweeps that never lower the value; default {default('algorithm')})")
+    p.add_argument("--algorithm", choices=algorithm_names(), default=None, metavar="NAME",
+                   help=f"what runs the restarts (default {default('algorithm')}): pipeline (restarts take turns "
+                        "among EM with sweeps, periodic MBDP, Mealy and open-loop starts), em (EM alone, the "
+                        "paper's), improve (EM, then improvement sweeps), or any planner by name: "
+                        f"{', '.join(n for n in algorithm_names() if n not in ('pipeline', 'em', 'improve'))} "
+                        "(and those installed under the decpomdp.planners entry points)")
     p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                    help="stop the whole solve after SECONDS with the best policy so far (exit status 0); "
                         "without --restarts, restarts go on until then")
@@ -629,14 +600,6 @@ interruption:
     p.add_argument("--dpi", type=int, default=100, help="resolution (default 100)")
     p.set_defaults(func=_cmd_draw)
 
-    p = sub.add_parser("bench", help="run the benchmark experiments of a repository checkout")
-    bench = p.add_subparsers(dest="suite", required=True)
-    b = bench.add_parser("paper", help="the paper's experiments (benchmarks/paper.py): a markdown report with plots")
-    b.add_argument("--out", default=None, metavar="DIR", help="report directory")
-    b.add_argument("--restarts", type=int, default=None, help="restarts per experiment")
-    b.add_argument("--quick", action="store_true", help="small settings, for a smoke test")
-    b.add_argument("rest", nargs=argparse.REMAINDER, help="further arguments for the script (after --)")
-    b.set_defaults(func=_cmd_bench)
     return parser
 
 

@@ -12,7 +12,6 @@ from .controller import ACTION, OBSERVATION, Controller, PolicyError, node_varia
 from .fsc import FSC
 from .mealy import Mealy
 from .joint import FORMAT, BoundPolicy, JointPolicy, random_policy
-from .baselines import baseline_policy
 from .periodic import check_periodic, layer_of, periodic_from_choices, periodic_fsc, periodic_mask
 
 __all__ = [
@@ -25,7 +24,6 @@ __all__ = [
     "Mealy",
     "OBSERVATION",
     "PolicyError",
-    "baseline_policy",
     "check_periodic",
     "layer_of",
     "node_variable_name",

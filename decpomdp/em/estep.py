@@ -10,10 +10,11 @@ the caller carries along.
 
 from __future__ import annotations
 
-from ..inference import EStep, plan, reward_scale
+from ..inference import EStep, reward_scale
+from ..inference.plan import EngineChoice
 
 
-def e_step(model, policy, discount=None, method: str = "auto", state=None) -> EStep:
+def e_step(model, policy, discount=None, method: str = "auto", state=None, clusters=None) -> EStep:
     """Messages and expected counts of every controller table.
 
     Parameters
@@ -24,6 +25,8 @@ def e_step(model, policy, discount=None, method: str = "auto", state=None) -> ES
         Overrides the model's discount.
     method : str
         ``"auto"`` or an engine name (see :func:`decpomdp.inference.plan`).
+    clusters : optional
+        The factored engine's clusters, where the plan takes it.
     state : optional
         The engine's state from the previous E-step of a run (see
         :class:`decpomdp.inference.Engine`); ``None`` for a lone E-step.
@@ -42,4 +45,5 @@ def e_step(model, policy, discount=None, method: str = "auto", state=None) -> ES
     >>> abs(e.value - dp.evaluate(m, pol)) < 1e-9, sorted(e.counts[0])
     (True, ['lam', 'nu', 'pi'])
     """
-    return plan(model, policy, method).engine.e_step(policy, reward_scale(model, discount), state)
+    engine = EngineChoice(method, clusters).plan(model, policy).engine
+    return engine.e_step(policy, reward_scale(model, discount), state)

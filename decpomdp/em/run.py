@@ -1,7 +1,7 @@
 """One EM run: iterate E and M steps from a starting policy, keeping an anytime history.
 
 A run is *anytime*: between two iterations its whole state is a
-:class:`~decpomdp.em.results.RunState` (the policy entering the next
+:class:`~decpomdp.em.RunState` (the policy entering the next
 iteration, the history so far, the best policy seen and the engine's
 state), committed with a single assignment, so a run cut anywhere (Ctrl-C,
 SIGTERM turned into ``KeyboardInterrupt``) returns its best policy, and a
@@ -11,22 +11,23 @@ follows (EM is deterministic given the policy and the engine's state).
 
 from __future__ import annotations
 
-import time
-
 from ..controllers import JointPolicy
-from ..inference import evaluate, plan, reward_scale
+from ..inference import reward_scale
+from ..inference.plan import EngineChoice
+from ..runs import Clock, Record, RunResult, StopReason
 from .accelerate import ACCELERATORS, Iteration
 from .mstep import m_step
-from .results import Record, RunResult, RunState
-from .settings import Settings
+from .options import EMOptions
+from .state import RunState
 
 
 def em_iteration(model, policy: JointPolicy, discount=None, floor: float = 0.0, method: str = "auto",
-                 state=None):
+                 state=None, clusters=None):
     """One EM iteration: E-step messages and counts, then the M-step.
 
     Returns ``(new_policy, estep_of_old_policy)``; the latter carries the old
     policy's ``likelihood``, ``value`` and the engine's new ``state``.
+    ``method`` and ``clusters`` choose the engine (:func:`decpomdp.inference.plan`).
 
     Examples
     --------
@@ -36,21 +37,22 @@ def em_iteration(model, policy: JointPolicy, discount=None, floor: float = 0.0, 
     >>> abs(e.value - dp.evaluate(m, pol)) < 1e-9
     True
     """
-    estep = plan(model, policy, method).engine.e_step(policy, reward_scale(model, discount), state)
+    estep = EngineChoice(method, clusters).plan(model, policy).engine.e_step(policy, reward_scale(model, discount),
+                                                                          state)
     return m_step(policy, estep.counts, floor), estep
 
 
 def _stop_reason(history, tol, last: bool):
-    """Why a run ends after its newest record: "tolerance", "max_iter" or None."""
+    """Why a run ends after its newest record: the tolerance, the iteration cap or None."""
     if len(history) >= 2:
         previous, current = history[-2].likelihood, history[-1].likelihood
         if abs(current - previous) <= tol * abs(previous):
-            return "tolerance"
-    return "max_iter" if last else None
+            return StopReason.TOLERANCE
+    return StopReason.MAX_ITER if last else None
 
 
-def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, *, callback=None,
-           state: RunState | None = None, on_state=None, start_time: float | None = None, seed=None,
+def run_em(model, policy: JointPolicy | None, settings=None, *, callback=None, state: RunState | None = None,
+           on_state=None, clock: Clock | None = None, start_time: float | None = None, seed=None,
            restart: int | None = None, deadline: float | None = None, **fields) -> RunResult:
     """EM from ``policy`` until the relative likelihood change is below ``tol``.
 
@@ -59,13 +61,14 @@ def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, 
     model : DecPOMDP
     policy : JointPolicy
         The starting policy (ignored when ``state`` is given).
-    settings : Settings, optional
-        Of them a run uses ``max_iter`` (at most ``max_iter + 1`` E-steps, so
-        plain EM's history has at most ``max_iter + 1`` records), ``tol``
-        (negative: never stop on it), ``floor``, ``method``, ``accelerate``
-        and ``discount``; default :class:`Settings`.
+    settings : EMOptions or Settings, optional
+        Of them a run uses :class:`~decpomdp.em.EMOptions`' fields:
+        ``max_iter`` (at most ``max_iter + 1`` E-steps, so plain EM's history
+        has at most ``max_iter + 1`` records), ``tol`` (negative: never stop
+        on it), ``floor``, ``method``, ``clusters``, ``accelerate`` and
+        ``discount``; default :class:`~decpomdp.em.EMOptions`.
     **fields
-        Settings given by name instead (``max_iter=100``), over ``settings``.
+        Options given by name instead (``max_iter=100``), over ``settings``.
     callback : callable, optional
         ``callback(record, policy)`` after every record; returning ``True``
         stops the run.
@@ -78,13 +81,14 @@ def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, 
         ``on_state(state)`` with the new :class:`RunState` after every step
         (one iteration of plain EM, one cycle of an accelerator), before the
         step's callbacks; used for checkpoints.
-    start_time : float, optional
-        ``time.perf_counter()`` value that ``Record.seconds`` counts from.
+    clock : Clock, optional
+        The solve's clock: ``Record.seconds`` counts from its start, and past
+        its deadline the run stops at the next commit (``stopped ==
+        "time_limit"``; the result is complete, not interrupted).  Without
+        it, ``start_time`` and ``deadline`` (``time.perf_counter()`` values)
+        make one; a continued run's clock goes on from its last record.
     seed, restart : optional
         Stored in the result (the start's seed, the restart index within a solve).
-    deadline : float, optional
-        ``time.perf_counter()`` value after which the run stops at the next
-        commit (``stopped == "time_limit"``; the result is complete, not interrupted).
 
     Returns
     -------
@@ -109,14 +113,14 @@ def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, 
     >>> len(plain.history), len(more.history), more.value == plain.value
     (21, 21, True)
     """
-    settings = (settings or Settings()).replace(**fields) if fields else (settings or Settings())
-    max_iter, tol, discount = settings.max_iter, settings.tol, settings.discount
-    accelerate = ACCELERATORS[settings.accelerate]
+    options = EMOptions.of(settings, **fields)
+    max_iter, tol, discount = options.max_iter, options.tol, options.discount
+    accelerate = ACCELERATORS[options.accelerate]
     if state is not None:
         policy = state.policy if state.policy is not None else state.best_policy
     if policy is None:
         raise ValueError("run_em needs a starting policy or a state to continue")
-    engine = plan(model, policy, settings.method, settings.clusters).engine
+    engine = options.engines.plan(model, policy).engine
     scale = reward_scale(model, discount)
     if state is not None:
         history = list(state.records)
@@ -124,17 +128,20 @@ def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, 
                              state.stopped, engine.restore(state.engine_state), state.accel_state, state.e_steps,
                              state.m_steps, 0)
         policy = state.policy
-        if start_time is None:
-            start_time = time.perf_counter() - (history[-1].seconds if history else 0.0)
+        if clock is None and start_time is None:
+            clock = Clock.started(elapsed=history[-1].seconds if history else 0.0)
     else:
         history, committed = [], None
-    t0 = time.perf_counter() if start_time is None else start_time
+    if clock is None:
+        clock = Clock.started() if start_time is None else Clock(start_time)
+    if deadline is not None:
+        clock = Clock(clock.start, deadline)
     best_policy = committed.best_policy if committed else policy
     best = committed.best if committed and history else None
     best_index = committed.best_index if committed else -1
-    stopped = committed.stopped if committed and committed.stopped else "max_iter"
+    stopped = committed.stopped if committed and committed.stopped else StopReason.MAX_ITER
     engine_state = committed.engine_state if committed else None
-    em = Iteration(engine, scale, settings.floor, engine.start() if engine_state is None else engine_state,
+    em = Iteration(engine, scale, options.floor, engine.start() if engine_state is None else engine_state,
                    committed.e_steps if committed else 0, committed.m_steps if committed else 0)
     accel_state = committed.accel_state if committed else None
     interrupted = False
@@ -144,8 +151,7 @@ def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, 
             step = accelerate(em, policy, budget, accel_state)
             reason, new = None, []
             for evaluated, estep, e_steps, m_steps in step.accepted:
-                record = Record(len(history), estep.likelihood, estep.value, time.perf_counter() - t0, e_steps,
-                                m_steps)
+                record = Record(len(history), estep.likelihood, estep.value, clock.seconds(), e_steps, m_steps)
                 history.append(record)
                 new.append((record, evaluated))
                 if best is None or estep.likelihood >= best.likelihood:
@@ -154,9 +160,9 @@ def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, 
                 if reason is not None:
                     break
             if reason is None and (step.next is None or em.e_steps > max_iter):
-                reason = "max_iter"
-            if reason is None and deadline is not None and time.perf_counter() >= deadline:
-                reason = "time_limit"
+                reason = StopReason.MAX_ITER
+            if reason is None and clock.late():
+                reason = StopReason.TIME_LIMIT
             # One assignment commits the step: an interrupt before it leaves
             # the previous state, one after it this state, never a mix.
             committed = RunState(len(history), step.next, history, best_policy, best_index, reason,
@@ -165,14 +171,14 @@ def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, 
             if on_state is not None:
                 on_state(committed)
             if callback is not None and any(callback(record, evaluated) for record, evaluated in new):
-                stopped = "callback"
+                stopped = StopReason.CALLBACK
                 break
             if reason is not None:
                 stopped = reason
                 break
             policy = step.next
     except KeyboardInterrupt:
-        interrupted, stopped = True, "interrupted"
+        interrupted, stopped = True, StopReason.INTERRUPTED
         if committed is None:
             raise
         # Records appended but not committed are dropped: they were never reported.
@@ -181,21 +187,24 @@ def run_em(model, policy: JointPolicy | None, settings: Settings | None = None, 
             stopped = committed.stopped
     best_policy = committed.best_policy
     best = committed.best
-    # The reported value is what `decpomdp evaluate` gives: the automatic engine.
+    # The reported value is what `decpomdp evaluate` gives: the automatic engine (with the clusters).
+    reported = options.engines.reported()
     try:
-        value = evaluate(model, best_policy, discount)
+        value = reported.value(model, best_policy, discount)
     except KeyboardInterrupt:
         if interrupted:
             raise
         # The first interrupt came during the final evaluation: the run is
         # complete, so finish the evaluation and let the caller see the flag.
         interrupted = True
-        value = evaluate(model, best_policy, discount)
-    return RunResult(best_policy, value, best.likelihood, history, stopped == "tolerance", stopped, seed,
-                     interrupted, committed, restart)
+        value = reported.value(model, best_policy, discount)
+    return RunResult(policy=best_policy, value=value, likelihood=best.likelihood, history=history,
+                     converged=stopped == StopReason.TOLERANCE, stopped=stopped, seed=seed, interrupted=interrupted,
+                     state=committed, restart=restart)
 
 
-def result_from_state(model, state: RunState, discount=None, seed=None, restart=None) -> RunResult:
+def result_from_state(model, state: RunState, discount=None, seed=None, restart=None, clusters=None,
+                      planner: str | None = None) -> RunResult:
     """The :class:`RunResult` a run cut at ``state`` returns (evaluates its best policy).
 
     Examples
@@ -207,6 +216,8 @@ def result_from_state(model, state: RunState, discount=None, seed=None, restart=
     True
     """
     history = list(state.records)
-    stopped = state.stopped or "interrupted"
-    return RunResult(state.best_policy, evaluate(model, state.best_policy, discount), state.best.likelihood,
-                     history, stopped == "tolerance", stopped, seed, state.stopped is None, state, restart)
+    stopped = state.stopped or StopReason.INTERRUPTED
+    value = EngineChoice(clusters=clusters).value(model, state.best_policy, discount)
+    return RunResult(policy=state.best_policy, value=value, likelihood=state.best.likelihood, history=history,
+                     converged=stopped == StopReason.TOLERANCE, stopped=stopped, seed=seed,
+                     interrupted=state.stopped is None, state=state, restart=restart, planner=planner)

@@ -28,6 +28,7 @@ from ..models.cache import per_model
 from .engines import ENGINES, DecomposedEngine, EngineError, FactoredEngine, joint_sizes
 from .factored import check_clusters
 from .locality import components
+from .scale import discount_of
 
 #: The automatic choice's order.
 AUTO_ORDER = ("decomposed", "factored", "sparse", "dense", "series")
@@ -236,3 +237,43 @@ def plan(model, policy, method: str = "auto", clusters=None) -> Plan:
     if clusters is not None:  # wrong names fail here, whichever engine is chosen
         check_clusters(model, policy, clusters)
     return _plan(model, policy, method, _hashable(clusters))
+
+
+@dataclass(frozen=True)
+class EngineChoice:
+    """The engine a caller asked for: ``method`` and the factored engine's ``clusters``.
+
+    A solve carries one to every evaluation it makes (EM, sweeps, growth,
+    the periodic and open-loop starts, the final value), so the user's
+    clusters are never replaced by the defaults on the way.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0)
+    >>> choice = EngineChoice("series")
+    >>> choice.plan(m, pol).name, abs(choice.value(m, pol) - dp.evaluate(m, pol)) < 1e-9
+    ('series', True)
+    >>> choice.reported().method
+    'auto'
+    """
+
+    method: str = "auto"
+    clusters: object = None
+
+    def __post_init__(self):
+        check_method(self.method)
+        object.__setattr__(self, "clusters", _hashable(self.clusters))
+
+    def plan(self, model, policy) -> Plan:
+        """:func:`plan` of ``policy`` with this choice."""
+        return plan(model, policy, self.method, self.clusters)
+
+    def value(self, model, policy, discount=None) -> float:
+        """``V(b0)`` of ``policy`` by this choice's engine (exact unless it is the factored one)."""
+        return self.plan(model, policy).engine.value(policy, discount_of(model, discount))
+
+    def reported(self) -> "EngineChoice":
+        """The choice of the values a solve reports: the automatic engine, with these clusters
+        where it takes the factored one (``decpomdp evaluate --clusters`` repeats them)."""
+        return EngineChoice("auto", self.clusters)

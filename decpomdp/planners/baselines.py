@@ -22,9 +22,8 @@ from ..models.firefighting import ACTIONS as FIRE_ACTIONS
 from ..models.firefighting import OBSERVATIONS as FIRE_OBSERVATIONS
 from ..models.recycling_team import ACTIONS as TEAM_ACTIONS
 from ..models.recycling_team import LEVELS
-from .controller import PolicyError
-from .fsc import FSC
-from .joint import JointPolicy
+from ..controllers import FSC, JointPolicy, PolicyError
+from .registry import builtin
 
 
 def _check_labels(model, actions, observations, family: str) -> None:
@@ -211,3 +210,18 @@ def baseline_policy(model_or_spec) -> JointPolicy:
             return build(model)
     raise PolicyError(f"no baseline policy for model {model.name}; baselines exist for models named "
                       + ", ".join(f"{prefix}*" for prefix, _ in FAMILIES))
+
+
+@builtin("baseline")
+def baseline_planner(context) -> JointPolicy:
+    """The family's hand-written policy (:func:`baseline_policy`) as a planner: every restart
+    returns it, so a solve reports its value beside the planners'.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> r = dp.solve(dp.models.get("recycling-team:2"), algorithm="baseline", restarts=1)
+    >>> r.runs[0].planner, r.value == dp.evaluate(dp.models.get("recycling-team:2"), r.policy)
+    ('baseline', True)
+    """
+    return baseline_policy(context.model)

@@ -11,8 +11,10 @@ candidate -- first a whole agent's nodes at once, then node by node -- is
 kept only if the exact value ``V(b0)`` rises, so a sweep never lowers it.
 
 * :func:`round_policy`: every distribution to its most likely entry;
-* :func:`polish`: the better of a policy and its rounding, then sweeps;
-* :meth:`Improver.sweep`: rounds of greedy updates over every agent's nodes until none helps.
+* :meth:`Improver.sweep`: rounds of greedy updates over every agent's nodes until none helps;
+* :meth:`Grower.grow`: one more node for an agent, kept where the value rises;
+* :func:`improve_run` and :func:`grow_run`: a planner's run continued by
+  rounding and sweeps, or by growth, every accepted change a record.
 
 They apply to Moore FSC controllers (:class:`~decpomdp.controllers.FSC`,
 periodic ones included, whose layers ``allowed`` keeps); other controller
@@ -21,13 +23,13 @@ structures are left as they are.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ..controllers import FSC, JointPolicy
-from ..inference import evaluate, plan, reward_scale
+from ..inference import reward_scale
 from ..inference.gains import GainsError
+from ..inference.plan import EngineChoice
+from ..runs import Clock, Record, RunResult, StopReason
 
 #: A change is kept when it raises the exact value by more than this (relative).
 GAIN_TOL = 1e-10
@@ -80,26 +82,28 @@ class Improver:
     ----------
     model : DecPOMDP
     discount : float, optional
-    method : str
-        The engine (``"auto"``: the plan's).
+    engines : EngineChoice or str
+        The engine of every gain and value (a method name: its default clusters).
     allowed : callable, optional
         ``allowed(agent, controller)`` -> (Q, Q) bool array of the successors
         each node may move to (None: any).
+    clock : Clock, optional
+        Past its deadline no further candidate is tried.
     """
 
-    def __init__(self, model, discount=None, method: str = "auto", allowed=None):
-        self.model, self.discount, self.method, self.allowed = model, discount, method, allowed
+    def __init__(self, model, discount=None, engines="auto", allowed=None, clock: Clock | None = None):
+        self.model, self.discount, self.allowed = model, discount, allowed
+        self.engines = engines if isinstance(engines, EngineChoice) else EngineChoice(engines)
         self.scale = reward_scale(model, discount)
         self.evaluations = 0
-        #: A ``time.perf_counter()`` value after which no further candidate is tried (None: never).
-        self.deadline = None
+        self.clock = clock
 
     def late(self) -> bool:
-        return self.deadline is not None and time.perf_counter() >= self.deadline
+        return self.clock is not None and self.clock.late()
 
     def value(self, policy) -> float:
         self.evaluations += 1
-        return evaluate(self.model, policy, self.discount, self.method)
+        return self.engines.value(self.model, policy, self.discount)
 
     def candidates(self, policy, agent: int):
         """The agent's greedy choices against ``policy``: ``(actions, successors, start)``, or None."""
@@ -107,7 +111,7 @@ class Improver:
         if not isinstance(c, FSC):
             return None
         try:
-            gains = plan(self.model, policy, self.method).engine.node_gains(policy, self.scale, agent)
+            gains = self.engines.plan(self.model, policy).engine.node_gains(policy, self.scale, agent)
         except (GainsError, NotImplementedError):
             return None
         allowed = None if self.allowed is None else self.allowed(agent, c)
@@ -163,29 +167,6 @@ def _same(a: FSC, b: FSC) -> bool:
     return all(np.array_equal(a.tables[n].data, b.tables[n].data) for n in ("nu", "pi", "lam"))
 
 
-def polish(model, policy, discount=None, method: str = "auto", value=None, allowed=None, max_rounds: int = 50):
-    """The better of ``policy`` and its rounding, improved by greedy sweeps: ``(policy, value)``.
-
-    The result is never worse than ``policy`` nor than its rounding.
-
-    Examples
-    --------
-    >>> import decpomdp as dp
-    >>> m = dp.models.dectiger(); p = dp.random_policy(m, 2, seed=0)
-    >>> better, v = polish(m, p)
-    >>> v >= max(dp.evaluate(m, p), dp.evaluate(m, round_policy(p)))
-    True
-    """
-    improver = Improver(model, discount, method, allowed)
-    value = improver.value(policy) if value is None else value
-    rounded = round_policy(policy)
-    v = improver.value(rounded)
-    if v > value:
-        policy, value = rounded, v
-    policy, value, _ = improver.sweep(policy, value, max_rounds)
-    return policy, value
-
-
 def grown(controller: FSC, source: int, observation: int) -> FSC:
     """``controller`` with one more node: a copy of the node that ``source``
     most likely moves to on ``observation``, which that edge now enters
@@ -227,7 +208,7 @@ class Grower(Improver):
             return policy, value, False
         if any(other is c for i, other in enumerate(policy.controllers) if i != agent):
             return policy, value, False  # tied controllers grow together: not here
-        counts = plan(self.model, policy, self.method).engine.e_step(policy, self.scale).counts[agent]
+        counts = self.engines.plan(self.model, policy).engine.e_step(policy, self.scale).counts[agent]
         usage = counts["lam"].sum(axis=2)  # (Q, O): how much each edge is used
         order = np.argsort(-usage, axis=None, kind="stable")[:tries]
         best = (policy, value)
@@ -244,3 +225,118 @@ class Grower(Improver):
             if v > best[1] + GAIN_TOL * max(1.0, abs(best[1])):
                 best = (candidate, v)
         return best[0], best[1], best[0] is not policy
+
+
+def _counts(run: RunResult) -> tuple:
+    """E- and M-steps a run has done (its last record's, or its state's)."""
+    if run.state is not None:
+        return run.e_steps, run.history[-1].m_steps if run.history else 0
+    last = run.history[-1] if run.history else None
+    return (last.e_steps, last.m_steps) if last else (0, 0)
+
+
+def improve_run(context, run: RunResult) -> RunResult:
+    """``run`` continued by rounding (phase ``"polish"``) and improvement sweeps (``"sweep"``),
+    each accepted change a record reported through ``context``; never worse than ``run``.
+
+    Examples
+    --------
+    >>> import numpy as np, decpomdp as dp
+    >>> from decpomdp.em import run_em
+    >>> from decpomdp.planners import Context
+    >>> m = dp.models.dectiger(); s = dp.Settings(nodes=2, max_iter=30)
+    >>> ctx = Context(m, s, 0, np.random.SeedSequence(0))
+    >>> r = improve_run(ctx, run_em(m, dp.random_policy(m, 2, seed=1), s))
+    >>> r.value >= r.history[0].value, {h.phase for h in r.history} <= {"em", "polish", "sweep"}
+    (True, True)
+    """
+    scale = reward_scale(context.model, context.discount)
+    improver = Improver(context.model, context.discount, context.engines, clock=context.clock)
+    history = list(run.history)
+    e_steps, m_steps = _counts(run)
+
+    def record(policy, value, phase):
+        nonlocal e_steps
+        e_steps += improver.evaluations
+        improver.evaluations = 0
+        r = Record(len(history), scale.likelihood(value), value, context.clock.seconds(), e_steps, m_steps, phase)
+        history.append(r)
+        context.report(r, policy)
+
+    policy, value = run.policy, run.value
+    rounded = round_policy(policy)
+    v = improver.value(rounded)
+    if v > value + GAIN_TOL * max(1.0, abs(value)):
+        policy, value = rounded, v
+        record(policy, value, "polish")
+    late = [False]
+
+    def on_change(p, v):
+        record(p, v, "sweep")
+        late[0] = context.late()
+        return late[0]
+
+    if not context.late():
+        policy, value, _ = improver.sweep(policy, value, callback=on_change)
+        late[0] = late[0] or context.late()
+    if policy is run.policy:
+        return run
+    exact = context.reported_value(policy)
+    return RunResult(policy=policy, value=exact, likelihood=scale.likelihood(exact), history=history,
+                     converged=run.converged, stopped=StopReason.TIME_LIMIT if late[0] else run.stopped,
+                     seed=run.seed, state=run.state, restart=run.restart, planner=run.planner)
+
+
+def grow_run(context, run: RunResult) -> RunResult:
+    """``run`` continued by controller growth: while the value rises, each agent's Moore FSC gets
+    the node :meth:`Grower.grow` proposes, up to ``Settings.nodes`` nodes, with sweeps after every
+    round; each accepted change a record (phase ``"grow"`` or ``"sweep"``).  The sizes reached are
+    the returned policy's; it cannot be continued (``state`` None).
+
+    Examples
+    --------
+    >>> import numpy as np, decpomdp as dp
+    >>> from decpomdp.planners import Context, open_loop
+    >>> from decpomdp.runs import RunResult
+    >>> m = dp.models.get("meeting"); ctx = Context(m, dp.Settings(nodes=3), 0, np.random.SeedSequence(0))
+    >>> p, v = open_loop(m)
+    >>> r = grow_run(ctx, RunResult(policy=p, value=v, likelihood=0.5))
+    >>> round(v, 3), round(r.value, 3), [c.size for c in r.policy.controllers], r.history[0].phase
+    (3.405, 6.36, [3, 3], 'grow')
+    >>> abs(r.value - dp.evaluate(m, r.policy)) < 1e-9
+    True
+    """
+    model, settings = context.model, context.settings
+    scale = reward_scale(model, context.discount)
+    grower = Grower(model, context.discount, context.engines, clock=context.clock)
+    caps = [settings.nodes] * model.n_agents if isinstance(settings.nodes, int) else list(settings.nodes)
+    history = list(run.history)
+    e_steps = history[-1].e_steps if history else 0
+    m_steps = history[-1].m_steps if history else 0
+
+    def record(policy, value, phase):
+        nonlocal e_steps
+        e_steps += grower.evaluations
+        grower.evaluations = 0
+        r = Record(len(history), scale.likelihood(value), value, context.clock.seconds(), e_steps, m_steps, phase)
+        history.append(r)
+        context.report(r, policy)
+
+    policy, value = run.policy, run.value
+    while not grower.late():
+        grew = False
+        for agent in range(model.n_agents):
+            policy, value, changed = grower.grow(policy, value, agent, caps[agent])
+            if changed:
+                grew = True
+                record(policy, value, "grow")
+            if grower.late():
+                break
+        if not grew:
+            break
+        policy, value, _ = grower.sweep(policy, value, callback=lambda p, v: record(p, v, "sweep"))
+    if len(history) == len(run.history):
+        return run
+    stopped = StopReason.TIME_LIMIT if grower.late() else StopReason.FINISHED
+    return RunResult(policy=policy, value=value, likelihood=history[-1].likelihood, history=history,
+                     stopped=stopped, seed=run.seed, restart=run.restart, planner=run.planner)

@@ -12,7 +12,7 @@ A checkpoint is a JSON document (``"format": "decpomdp-checkpoint/1"``)::
      "every": 100,             # iterations between checkpoints
      "elapsed": 12.5,          # seconds of solving so far (the resumed clock starts here)
      "finished": [{"restart": k, "seed": [seed, k], "value": ..., "likelihood": ...,
-                   "converged": ..., "stopped": ..., "policy": {decpomdp-fsc/1},
+                   "converged": ..., "stopped": ..., "planner": ..., "policy": {decpomdp-fsc/1},
                    "records": [[iteration, likelihood, value, seconds, e_steps, m_steps], ...]}, ...],
      "partial": [{"restart": k, "iteration": i, "stopped": null,
                   "policy": {decpomdp-fsc/1}, "best_policy": {...}, "best_index": j,
@@ -43,9 +43,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..controllers import JointPolicy
+from ..em import RunState
 from ..files import atomic_write, read_json
-from ..inference import evaluate
-from .results import Record, RunResult, RunState
+from ..runs import Record, RunResult, StopReason
 from .settings import Execution, Settings, SettingsError
 
 DEFAULT_CHECKPOINT_EVERY = Execution.checkpoint_every
@@ -98,7 +98,7 @@ def run_to_json(k: int, run: RunResult) -> str:
     """One finished restart as a JSON object (see the module docstring)."""
     head = {"restart": k, "seed": list(run.seed) if isinstance(run.seed, tuple) else run.seed,
             "value": run.value, "likelihood": run.likelihood, "converged": run.converged,
-            "stopped": run.stopped, "policy": run.policy.to_dict()}
+            "stopped": run.stopped, "planner": run.planner, "policy": run.policy.to_dict()}
     body = json.dumps(head)
     return body[:-1] + ', "records": [' + ", ".join(_row(r) for r in run.history) + "]}"
 
@@ -107,9 +107,10 @@ def run_from_dict(doc) -> RunResult:
     """A finished restart read back (see :func:`run_to_json`); its ``state`` is not kept."""
     seed = tuple(doc["seed"]) if isinstance(doc.get("seed"), list) else doc.get("seed")
     k = int(doc["restart"])
-    return RunResult(_policy(doc["policy"], f"checkpoint restart {k}"), float(doc["value"]),
-                     float(doc["likelihood"]), _records(doc["records"]), bool(doc["converged"]), doc["stopped"],
-                     seed, False, None, k)
+    return RunResult(policy=_policy(doc["policy"], f"checkpoint restart {k}"), value=float(doc["value"]),
+                     likelihood=float(doc["likelihood"]), history=_records(doc["records"]),
+                     converged=bool(doc["converged"]), stopped=StopReason.read(doc["stopped"]), seed=seed, restart=k,
+                     planner=doc.get("planner"))
 
 
 def state_from_dict(doc) -> RunState:
@@ -128,7 +129,8 @@ def state_from_dict(doc) -> RunState:
     last = records[-1] if records else None
     e_steps = int(doc.get("e_steps", last.e_steps if last else 0))
     m_steps = int(doc.get("m_steps", (last.m_steps + (policy is not None)) if last else 0))
-    return RunState(int(doc["iteration"]), policy, records, best, best_index, doc.get("stopped"), engine_state,
+    stopped = None if doc.get("stopped") is None else StopReason.read(doc["stopped"])
+    return RunState(int(doc["iteration"]), policy, records, best, best_index, stopped, engine_state,
                     accel_state, e_steps, m_steps, 0)
 
 
@@ -188,10 +190,11 @@ class Checkpoint:
 
     def verify(self, model, rtol: float = 1e-9) -> None:
         """Raise :class:`CheckpointError` unless every finished restart's stored
-        value is its policy's exact value (a checkpoint's numbers are re-checked,
-        never trusted)."""
+        value is its policy's value as a solve reports it (a checkpoint's numbers
+        are re-checked, never trusted)."""
+        reported = self.settings.engines.reported()
         for k, run in sorted(self.finished.items()):
-            exact = evaluate(model, run.policy)
+            exact = reported.value(model, run.policy)
             if not abs(exact - run.value) <= rtol * max(1.0, abs(exact)):
                 raise CheckpointError(f"checkpoint restart {k}: stored value {run.value!r} is not its policy's "
                                       f"exact value {exact!r}")

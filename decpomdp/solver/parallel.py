@@ -1,9 +1,11 @@
 """Restarts in parallel: local processes or a Dask distributed cluster.
 
-Every restart is an independent task: restart ``k`` draws its start from
-``restart_seeds(seed, restarts)[k]`` (or continues a saved state), and EM is
-deterministic given the policy, so the results are those of the sequential
-solve whatever the number of workers and the order in which they finish.
+Every restart is an independent task: restart ``k``'s planner draws from
+restart ``k``'s seed (or continues a saved state) and is deterministic given
+its draws, so the results are those of the sequential solve whatever the
+number of workers and the order in which they finish.  The schedule (and
+with it the planners) is sent to the workers, so a planner registered in
+this process runs there too.
 
 Workers report their records in batches through a queue (a
 :mod:`multiprocessing` queue, or a :class:`distributed.Queue`) so the
@@ -18,12 +20,15 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
+import pickle
 import queue as queue_module
 import time
 import uuid
 
+from ..planners import PlannerError
+from ..runs import Clock, Record
 from .restarts import run_restart
-from .results import Record
+from .schedules import schedule_for
 
 #: Seconds between two progress batches (and stop checks) of a local worker.
 LOCAL_INTERVAL = 0.05
@@ -85,17 +90,17 @@ class _DaskRelay:
         return self._event.is_set()
 
 
-def _task(model, k: int, state, settings, start_wall: float, relay, deadline_wall=None):
-    """Restart ``k`` as a task (:func:`~decpomdp.em.restarts.run_restart`), reporting
-    its records through ``relay``; None if stopped before it began.
+def _task(model, k: int, state, settings, wall: tuple, schedule, relay):
+    """Restart ``k`` as a task (:func:`~decpomdp.solver.restarts.run_restart`), reporting
+    its records through ``relay``; None if stopped before it began, the
+    :class:`~decpomdp.planners.PlannerError` if its planner failed.
 
-    ``start_wall`` is the wall-clock time (``time.time()``) at which the
-    solve's clock reads 0, so records' ``seconds`` agree across processes.
+    ``wall`` is the solve's clock as wall-clock times (:meth:`Clock.to_wall`),
+    so records' ``seconds`` and the deadline agree across processes.
     """
     if relay.stop_requested():
         return None
-    t0 = time.perf_counter() - (time.time() - start_wall)
-    deadline = None if deadline_wall is None else time.perf_counter() + (deadline_wall - time.time())
+    clock = Clock.from_wall(*wall)
     rows: list = []
     last = [time.perf_counter()]
 
@@ -111,7 +116,10 @@ def _task(model, k: int, state, settings, start_wall: float, relay, deadline_wal
                 raise KeyboardInterrupt
         return False
 
-    run = run_restart(model, k, state, settings, t0, callback=report, deadline=deadline)
+    try:
+        run = run_restart(model, k, state, settings, clock, callback=report, schedule=schedule)
+    except PlannerError as exc:
+        run = exc
     relay.send(k, rows, True)
     return run
 
@@ -125,8 +133,8 @@ class _LocalBackend:
         self.relay = _LocalRelay()
         self.futures: list = []
 
-    def submit(self, *args, deadline_wall=None):
-        f = self.pool.submit(_task, *args, self.relay, deadline_wall)
+    def submit(self, *args):
+        f = self.pool.submit(_task, *args, self.relay)
         self.futures.append(f)
         return f
 
@@ -173,10 +181,10 @@ class _DaskBackend:
         self.relay = _DaskRelay(self.queue.name, self.event.name)
         self.futures: list = []
 
-    def submit(self, model, k, *args, deadline_wall=None):
+    def submit(self, model, k, *args):
         # A distinct key per restart and solve: Dask must not merge two
         # restarts (or two solves) as one "pure" task.
-        f = self.client.submit(_task, model, k, *args, self.relay, deadline_wall,
+        f = self.client.submit(_task, model, k, *args, self.relay,
                                key=f"decpomdp-restart-{k}-{self.token}", pure=False)
         self.futures.append(f)
         return f
@@ -210,8 +218,19 @@ class _DaskBackend:
                 self.client.close()
 
 
-def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=None, start_time: float,
-                 callback=None, deadline: float | None = None) -> bool:
+def _check_sendable(schedule) -> None:
+    """A schedule whose planner cannot be pickled (a lambda, a function defined inside another)
+    cannot reach a worker process: say so before any work."""
+    try:
+        pickle.dumps(schedule)
+    except (pickle.PicklingError, AttributeError, TypeError) as exc:
+        name = getattr(schedule, "name", "?")
+        raise PlannerError(f"planner {name!r} cannot be sent to worker processes ({type(exc).__name__}: {exc}); "
+                           "define it at the top level of a module or script, or run with workers=1") from None
+
+
+def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=None, clock: Clock, callback=None,
+                 schedule=None) -> bool:
     """Run restarts as parallel tasks; ``accept(k, run_result)`` files each result here.
 
     Parameters
@@ -220,18 +239,20 @@ def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=N
     jobs : list of (int, RunState or None)
         Restart indices, each with the state to continue from (None: start
         from the restart's seed).
-    settings : decpomdp.em.Settings
+    settings : decpomdp.solver.Settings
     accept : callable
-        Called in this process for every result, in completion order.
+        ``accept(k, outcome)`` in this process for every restart's outcome, in
+        completion order: its :class:`~decpomdp.runs.RunResult`, or the
+        :class:`~decpomdp.planners.PlannerError` of a planner that failed.
     workers : int
         Local processes (ignored with ``scheduler``).
     scheduler : str or distributed.Client, optional
-    start_time : float
-        ``time.perf_counter()`` value of the solve's clock zero.
+    clock : Clock
+        The solve's clock; at its deadline every restart stops where it stands.
     callback : callable, optional
         ``callback(k, record, None)`` for every record, in order per restart.
-    deadline : float, optional
-        ``time.perf_counter()`` value at which every restart stops where it stands.
+    schedule : optional
+        The schedule of planners (default: the one ``settings.algorithm`` names).
 
     Returns
     -------
@@ -249,8 +270,11 @@ def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=N
     """
     if not jobs:
         return False
-    start_wall = time.time() - (time.perf_counter() - start_time)
-    deadline_wall = None if deadline is None else time.time() + (deadline - time.perf_counter())
+    if schedule is None:
+        schedule = schedule_for(settings.algorithm)
+    if scheduler is None:
+        _check_sendable(schedule)
+    wall = clock.to_wall()
     backend = _DaskBackend(scheduler) if scheduler is not None else _LocalBackend(min(workers, len(jobs)))
     finals: set = set()
     held: dict = {}  # restart -> (result, deadline): waits for its last progress batch
@@ -291,7 +315,7 @@ def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=N
     try:
         futures = {}
         for k, state in jobs:
-            futures[backend.submit(model, k, state, settings, start_wall, deadline_wall=deadline_wall)] = k
+            futures[backend.submit(model, k, state, settings, wall, schedule)] = k
         pending = set(futures)
         try:
             while pending or held:

@@ -8,7 +8,8 @@ policies can load it) with the solve's outcome added::
      "digest": "3f5a...",            # the model's content digest (DecPOMDP.digest())
      "value": -16.51, "likelihood": 0.83,
      "history": [{"iteration": 0, "likelihood": ..., "value": ..., "seconds": ...}, ...],
-     "restarts": [{"restart": k, "value": ..., "likelihood": ..., "iterations": ..., "stopped": ..., "sizes": [...]}, ...],
+     "restarts": [{"restart": k, "value": ..., "likelihood": ..., "iterations": ..., "stopped": ..., "sizes": [...],
+                   "planner": "improve"}, ...],
      "runs": [{"restart": k, "value": ..., "likelihood": ..., "iterations": ..., "stopped": ...,
                "converged": ..., "history": {"iteration": [...], "likelihood": [...],
                                              "value": [...], "seconds": [...]}}, ...],
@@ -19,7 +20,8 @@ policies can load it) with the solve's outcome added::
      "estimate": {"mean": ..., "stderr": ..., "interval": [lo, hi], "episodes": 20000,
                   "horizon": 88, "seed": 0}}      # only where "values" is "approximate"
 
-``history`` is the best run's; ``runs`` has every restart's history as columns,
+``history`` is the best run's; ``planner`` names the planner of each restart
+(:func:`decpomdp.planners.planner_names`); ``runs`` has every restart's history as columns,
 each with ``"values"``: whether its history's values are exact or the factored
 engine's approximations (the engine the run used).  ``estimate`` is the Monte
 Carlo estimate of the best policy's value, with its 95% interval
@@ -34,7 +36,7 @@ import json
 import numpy as np
 
 from ..files import atomic_write, read_json
-from ..inference import plan
+from ..inference.plan import EngineChoice
 
 #: The history's columns (files from before accelerated EM have the first four).
 COLUMNS = ("iteration", "likelihood", "value", "seconds", "e_steps", "m_steps", "phase")
@@ -63,7 +65,7 @@ def history_columns(history) -> dict:
 
 
 def result_document(result, model, spec=None, settings=None) -> dict:
-    """The document of a :class:`~decpomdp.em.results.SolveResult` (see the module notes).
+    """The document of a :class:`~decpomdp.solver.SolveResult` (see the module notes).
 
     Parameters
     ----------
@@ -87,8 +89,8 @@ def result_document(result, model, spec=None, settings=None) -> dict:
     ('decpomdp-fsc/1', 2, ['e_steps', 'iteration', 'likelihood', 'm_steps', 'phase', 'seconds', 'value'])
     """
     runs = [{"restart": r.restart if r.restart is not None else k, "value": r.value, "likelihood": r.likelihood,
-             "iterations": r.iterations, "stopped": r.stopped, "sizes": controller_sizes(r.policy)}
-            for k, r in enumerate(result.runs)]
+             "iterations": r.iterations, "stopped": r.stopped, "sizes": controller_sizes(r.policy),
+             "planner": r.planner} for k, r in enumerate(result.runs)]
     extra = {"model": str(spec) if spec is not None else model.name, "digest": model.digest()}
     extra.update(value=result.value, likelihood=result.likelihood, history=[h.to_dict() for h in result.history],
                  restarts=runs,
@@ -98,11 +100,12 @@ def result_document(result, model, spec=None, settings=None) -> dict:
         extra.update(nodes=settings.nodes if isinstance(settings.nodes, int) else list(settings.nodes),
                      seed=settings.seed)
         for summary, run in zip(extra["runs"], result.runs):
-            used = plan(model, run.policy, settings.method, settings.clusters)
+            used = settings.engines.plan(model, run.policy)
             summary["values"] = "exact" if used.exact else "approximate"
     extra["interrupted"] = result.interrupted
     extra["sizes"] = controller_sizes(result.policy)  # reached: growth and periodic starts change them
-    report = plan(model, result.policy)  # the engine of the reported values (decpomdp evaluate's)
+    # The engine of the reported values (decpomdp evaluate's, with the solve's clusters).
+    report = (settings.engines.reported() if settings is not None else EngineChoice()).plan(model, result.policy)
     extra["values"] = "exact" if result.exact else "approximate"
     extra["engine"] = engine_document(report)
     if result.estimate is not None:
@@ -161,7 +164,7 @@ def result_runs(result) -> list:
     Parameters
     ----------
     result : SolveResult, dict or path
-        A :class:`~decpomdp.em.results.SolveResult`, or a result document
+        A :class:`~decpomdp.solver.SolveResult`, or a result document
         (its ``"runs"``; a document with only the top-level ``"history"``
         gives the best run alone).
 

@@ -1,29 +1,30 @@
-"""A solve: EM with random restarts, checkpoints and parallel restarts; the best run wins.
+"""A solve: restarts by the planners the algorithm names, checkpoints, workers; the best run wins.
 
-The problem is the model; the solver is :class:`~decpomdp.em.Settings`
-(what determines the result) and :class:`~decpomdp.em.Execution` (how it is
-run); the result is a :class:`~decpomdp.em.results.SolveResult`.  Every
-restart runs through :func:`~decpomdp.em.restarts.run_restart`, here in turn
-or as tasks of :mod:`decpomdp.em.parallel`.
+The problem is the model; the solver is :class:`~decpomdp.solver.Settings`
+(what determines the result) and :class:`~decpomdp.solver.Execution` (how it
+is run); the result is a :class:`~decpomdp.solver.SolveResult`.  Every
+restart runs through :func:`~decpomdp.solver.restarts.run_restart`, here in
+turn or as tasks of :mod:`decpomdp.solver.parallel`, whichever planner it is.
 """
 
 from __future__ import annotations
 
-import time
-
-from ..inference import plan, simulate
+from ..em import result_from_state
+from ..inference import simulate
+from ..planners import PlannerError
+from ..runs import Clock, StopReason
 from .checkpoint import Checkpoint, Checkpointer, load_checkpoint
 from .parallel import run_restarts
 from .restarts import run_restart
 from .results import SolveResult
-from .run import result_from_state
-from .settings import TIME_LIMIT_RESTARTS, Execution, Settings
+from .schedules import schedule_for
+from .settings import Execution, Settings
 
 
 def solve(model, settings: Settings | None = None, *, callback=None, on_restart=None, workers: int = 1,
           scheduler=None, checkpoint=None, checkpoint_every: int = Execution.checkpoint_every, resume=None,
           time_limit: float | None = None, **fields) -> SolveResult:
-    """Plan finite-state controllers by EM with random restarts; keep the best.
+    """Plan finite-state controllers with restarts of the algorithm's planners; keep the best.
 
     Parameters
     ----------
@@ -33,8 +34,9 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
         restarts, seed 0, ...).
     **fields
         Any :class:`Settings` field by name (``nodes=2, restarts=5, seed=1,
-        max_iter=..., tol=..., floor=..., method=..., discount=...``), over
-        ``settings``.  Each is checked there.
+        algorithm="em", max_iter=..., tol=..., floor=..., method=...,
+        discount=...``), over ``settings``.  Each is checked there;
+        ``algorithm`` may name any planner (:func:`decpomdp.register_planner`).
     callback : callable, optional
         ``callback(restart_index, record, policy)``; returning True stops that
         run.  With ``workers > 1`` or a ``scheduler`` it is called in this
@@ -48,12 +50,12 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
         best policy so far is returned (anytime), the runs that had not
         finished marked ``stopped == "time_limit"``.  Without ``settings`` or
         ``restarts``, restarts go on until the limit
-        (:data:`~decpomdp.em.settings.TIME_LIMIT_RESTARTS` at most).
+        (:data:`~decpomdp.solver.settings.TIME_LIMIT_RESTARTS` at most).
     workers, scheduler, checkpoint, checkpoint_every
         How it is run (see :class:`Execution`): local processes (spawned, so
         a script needs the ``if __name__ == "__main__":`` guard), a Dask
         cluster (address or client; ``decpomdp[distributed]``), a checkpoint
-        file or :class:`~decpomdp.em.Checkpointer` saved every
+        file or :class:`~decpomdp.solver.Checkpointer` saved every
         ``checkpoint_every`` iterations, after each restart and when
         interrupted.  The result is the same however it is run.
     resume : path or Checkpoint, optional
@@ -67,9 +69,19 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     SolveResult
         Where the reported values are approximations (the factored engine:
         ``result.exact`` is False), ``result.estimate`` is the Monte Carlo
-        estimate of the best policy's value (``Settings.episodes``).  Ctrl-C (or SIGTERM turned into KeyboardInterrupt) returns the best so
-        far with ``interrupted == True``; it is re-raised only if no policy
-        had been evaluated yet.
+        estimate of the best policy's value (``Settings.episodes``).  Ctrl-C
+        (or SIGTERM turned into KeyboardInterrupt) returns the best so far
+        with ``interrupted == True``; it is re-raised only if no policy had
+        been evaluated yet.
+
+    Raises
+    ------
+    PlannerError
+        After the other restarts ran, where a planner failed at some restart
+        (it raised, returned nothing or returned what is not a policy of the
+        model): the message names planner and restart, ``error.result`` is
+        the solve's result without those restarts (None if none has one),
+        and the checkpoint keeps the finished restarts.
 
     Examples
     --------
@@ -78,16 +90,19 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     >>> len(r.runs), [run.restart for run in r.runs]
     (2, [0, 1])
     """
-    if settings is None and time_limit is not None and "restarts" not in fields and resume is None:
-        fields["restarts"] = TIME_LIMIT_RESTARTS  # restarts until the time is up
-    settings = Settings(**fields) if settings is None else settings.replace(**fields)
+    if settings is None:
+        settings = Settings.build(time_limit if resume is None else None, **fields)
+    else:
+        settings = settings.replace(**fields)
     execution = Execution(workers, scheduler, checkpoint, checkpoint_every, time_limit)
     if settings.discount is not None:
         model = model.with_discount(settings.discount)
     settings = settings.resolved(model)
+    schedule = schedule_for(settings.algorithm)
     finished: dict = {}
     partial: dict = {}
     cut: dict = {}
+    failures: dict = {}
     elapsed = 0.0
     if resume is not None:
         ck = resume if isinstance(resume, Checkpoint) else load_checkpoint(resume)
@@ -98,24 +113,25 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     if execution.checkpoint is not None:
         writer = (execution.checkpoint if isinstance(execution.checkpoint, Checkpointer)
                   else Checkpointer(execution.checkpoint, execution.checkpoint_every))
-    t0 = time.perf_counter() - elapsed
-    began = time.perf_counter()
-    deadline = None if execution.time_limit is None else began + execution.time_limit
+    clock = Clock.started(execution.time_limit, elapsed)
     live: dict = {}
 
     def save():
         if writer is not None:
-            writer.write(model, settings, finished, {**partial, **live}, time.perf_counter() - t0)
+            writer.write(model, settings, finished, {**partial, **live}, clock.seconds())
 
     interrupted = False
 
     def accept(k, run):
-        """File a run's result; True when the solve must stop."""
+        """File a restart's outcome (a run, or a planner's failure); True when the solve must stop."""
         nonlocal interrupted
         live.pop(k, None)
-        if run.stopped == "interrupted":
+        if isinstance(run, PlannerError):
+            failures[k] = run
+            return False
+        if run.stopped == StopReason.INTERRUPTED:
             cut[k] = run
-            if run.state is not None:  # None: cut outside EM, a resume reruns the restart
+            if run.state is not None:  # None: a run that cannot be continued, a resume reruns the restart
                 partial[k] = run.state
             interrupted = True
             return True
@@ -131,11 +147,11 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     try:
         if execution.parallel:
             if run_restarts(model, [(k, partial.get(k)) for k in todo], settings, accept, workers=execution.workers,
-                            scheduler=execution.scheduler, start_time=t0, callback=callback, deadline=deadline):
+                            scheduler=execution.scheduler, clock=clock, callback=callback, schedule=schedule):
                 interrupted = True
         else:
             for k in todo:
-                if deadline is not None and time.perf_counter() >= deadline and finished:
+                if clock.late() and (finished or failures):
                     break  # the time is up: no restart begins (the first always runs, to have a result)
                 cb = None if callback is None else (lambda record, policy, k=k: callback(k, record, policy))
 
@@ -144,7 +160,11 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
                     if writer is not None and writer.due(s):
                         save()
 
-                if accept(k, run_restart(model, k, partial.get(k), settings, t0, cb, on_state, deadline)):
+                try:
+                    run = run_restart(model, k, partial.get(k), settings, clock, cb, on_state, schedule)
+                except PlannerError as exc:
+                    run = exc
+                if accept(k, run):
                     break
     except KeyboardInterrupt:
         # Cut outside a run's own handler (between restarts, in a callback or
@@ -158,22 +178,45 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     runs.update(cut)
     for k, st in partial.items():
         if k not in runs and st.iteration > 0:
-            runs[k] = result_from_state(model, st, seed=(settings.seed, k), restart=k)
-    if not runs:
+            name = schedule.planner_for(model, settings, k)[0]
+            runs[k] = result_from_state(model, st, seed=(settings.seed, k), restart=k, clusters=settings.clusters,
+                                        planner=name)
+    if not runs and not failures:
         raise KeyboardInterrupt("interrupted before any policy was evaluated")
-    ordered = [runs[k] for k in sorted(runs)]
-    best = max(ordered, key=lambda r: r.value)
+    result = _result(model, settings, runs, interrupted) if runs else None
     if not interrupted:
         save()
+    if failures:
+        raise _failed(failures, result, settings.restarts)
+    return result
+
+
+def _result(model, settings, runs: dict, interrupted: bool) -> SolveResult:
+    """The best of ``runs``, with a Monte Carlo estimate where its value is approximate."""
+    ordered = [runs[k] for k in sorted(runs)]
+    best = max(ordered, key=lambda r: r.value)
     exact, estimate = True, None
     if settings.episodes > 0 or not interrupted:
-        exact = plan(model, best.policy).exact  # the engine of the reported values
+        exact = settings.engines.reported().plan(model, best.policy).exact  # the engine of the reported values
         if not exact and settings.episodes > 0 and not interrupted:
             try:
                 estimate = simulate(model, best.policy, episodes=settings.episodes, seed=settings.seed)
             except KeyboardInterrupt:  # the policy and its value stand; only the estimate is missing
                 interrupted = True
-    return SolveResult(best.policy, best.value, best.likelihood, best.history, ordered, interrupted, exact, estimate)
+    return SolveResult(policy=best.policy, value=best.value, likelihood=best.likelihood, history=best.history,
+                       runs=ordered, interrupted=interrupted, exact=exact, estimate=estimate)
+
+
+def _failed(failures: dict, result, restarts: int) -> PlannerError:
+    """One error for the restarts whose planner failed, keeping the others' result."""
+    first = failures[min(failures)]
+    kept = "no restart has a result" if result is None else f"the other {len(result.runs)} restarts' results are kept"
+    more = f"; {len(failures) - 1} more restarts failed ({', '.join(map(str, sorted(failures)[1:9]))}" + (
+        ", ...)" if len(failures) > 9 else ")") if len(failures) > 1 else ""
+    error = PlannerError(f"{first}{more}; {kept} (error.result)", result=result,
+                         failures={k: str(e) for k, e in failures.items()})
+    error.__cause__ = first.__cause__
+    return error
 
 
 def resume(model, checkpoint, callback=None, *, workers: int = 1, scheduler=None, save_to=None,

@@ -1,0 +1,58 @@
+"""Planners: what runs one restart of a solve.
+
+A planner is any callable ``planner(context)`` returning a policy, a
+sequence of policies or a run (:mod:`.base`); the solver runs every one the
+same way.  Built in:
+
+* ``em``, ``improve``, ``mealy`` (:mod:`.em`): EM from a random Moore FSC, the
+  same polished by improvement sweeps, EM from a random Mealy controller;
+* ``periodic`` (:mod:`.periodic`): an MBDP search (:mod:`.mbdp`) into a
+  periodic controller, with EM and sweeps from it;
+* ``open-loop`` (:mod:`.open_loop`): the best one-node policy, swept and grown;
+* ``baseline`` (:mod:`.baselines`): a family's hand-written policy.
+
+:mod:`.improve` holds the deterministic improvements they share (sweeps,
+growth).  :func:`register_planner` adds one of your own; packages declare
+theirs under the ``decpomdp.planners`` entry points (:mod:`.registry`).
+"""
+
+from .base import Context, PlannerError, run_planner
+from .baselines import baseline_policy, firefighting_baseline, myopic_policy, recycling_team_baseline
+from .em import EMPlanner, ImprovePlanner, MealyPlanner
+from .improve import GAIN_TOL, Grower, Improver, grow_run, grown, improve_run, round_policy
+from .mbdp import MbdpResult, TreeLayer, mbdp_search, mbdp_start
+from .open_loop import OpenLoopPlanner, open_loop
+from .periodic import PeriodicPlanner
+from .registry import ENTRY_POINT_GROUP, get_planner, planner_names, register_planner, unregister_planner
+
+__all__ = [
+    "Context",
+    "EMPlanner",
+    "ENTRY_POINT_GROUP",
+    "GAIN_TOL",
+    "Grower",
+    "ImprovePlanner",
+    "Improver",
+    "MbdpResult",
+    "MealyPlanner",
+    "OpenLoopPlanner",
+    "PeriodicPlanner",
+    "PlannerError",
+    "TreeLayer",
+    "baseline_policy",
+    "firefighting_baseline",
+    "get_planner",
+    "grow_run",
+    "grown",
+    "improve_run",
+    "mbdp_search",
+    "mbdp_start",
+    "myopic_policy",
+    "open_loop",
+    "planner_names",
+    "recycling_team_baseline",
+    "register_planner",
+    "round_policy",
+    "run_planner",
+    "unregister_planner",
+]

@@ -1,0 +1,127 @@
+"""The periodic start: an MBDP search into a periodic controller, then EM and sweeps from it.
+
+:class:`PeriodicPlanner` runs :func:`~decpomdp.planners.mbdp.mbdp_search`
+for ``layers`` layers of ``W + extra`` nodes, ``W`` the largest of
+``Settings.nodes`` (less where ``width ** agents`` would pass
+:data:`MAX_JOINT_TREES`).  Where EM on the periodic controller is cheap
+(:data:`CHEAP` interface entries), EM runs from it, smoothed by
+:data:`EPSILON` within its structure, then rounding and sweeps; the better
+of the MBDP controller and that run is the result.  A model whose flat joint
+tables do not fit (or has too many agents for the search) gets the
+``improve`` planner instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..controllers import FSC, JointPolicy, Mealy, periodic_from_choices
+from ..inference import reward_scale
+from ..runs import Record, RunResult, StopReason
+from .em import ImprovePlanner, em_run
+from .improve import improve_run
+from .mbdp import mbdp_search
+from .registry import builtin
+
+#: EM (and the sweeps) run on a start whose joint interface, |S| x prod_i nodes_i (Moore view), is at
+#: most this; above it an E-step of the exact engines takes seconds.
+CHEAP = 5000
+
+#: Rounds of periodic point-based improvement of each MBDP start (the search keeps the best
+#: controller it meets, so more rounds never lower it).
+PERIODIC_ROUNDS = 4
+
+#: The smoothing of an MBDP start for EM (a deterministic controller is a fixed point of EM).
+EPSILON = 0.05
+
+#: An MBDP start's width is cut to keep width ** agents at most this (joint trees per layer).
+MAX_JOINT_TREES = 100
+
+
+def width_of(nodes) -> int:
+    """The base width ``W`` of the periodic starts: the largest of the controller sizes."""
+    return int(nodes) if isinstance(nodes, int) else int(max(nodes))
+
+
+def interface_entries(model, sizes) -> int:
+    """``|S| x prod_i sizes_i``: the joint interface of controllers of these (Moore view) sizes."""
+    return int(model.n_states) * int(np.prod([int(s) for s in sizes]))
+
+
+def moore_sizes(policy: JointPolicy) -> list:
+    """Each controller's nodes as a Moore controller (a Mealy one's nodes times its observations + 1)."""
+    return [c.size * (c.observations + 1) if isinstance(c, Mealy) else c.size for c in policy.controllers]
+
+
+def smoothed(c: FSC, width: int) -> FSC:
+    """A deterministic periodic FSC mixed with the uniform one within its structure (:data:`EPSILON`)."""
+    layers = c.size // width
+    acts = c.pi.argmax(axis=1).reshape(layers, width)
+    succ = (c.lam.argmax(axis=2) % width).reshape(layers, width, -1)
+    return periodic_from_choices(acts, succ, c.pi.shape[1], start=int(c.nu.argmax()), epsilon=EPSILON)
+
+
+@builtin("periodic")
+@dataclass(frozen=True)
+class PeriodicPlanner:
+    """An MBDP periodic start of ``layers`` layers of ``W + extra`` nodes, with EM and sweeps where
+    they are cheap (see the module notes).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> r = dp.solve(dp.models.dectiger(), algorithm="periodic", restarts=1, max_iter=300)
+    >>> round(r.value, 2), r.history[0].phase, r.runs[0].planner
+    (13.45, 'mbdp', 'periodic')
+    >>> abs(r.value - dp.evaluate(dp.models.dectiger(), r.policy)) < 1e-9
+    True
+    """
+
+    layers: int = 3
+    extra: int = 0
+    name = "periodic"
+
+    def width(self, context) -> int:
+        width = width_of(context.settings.nodes) + self.extra
+        while width > 1 and width ** context.model.n_agents > MAX_JOINT_TREES:
+            width -= 1
+        return width
+
+    def __call__(self, context) -> RunResult:
+        model = context.model
+        width = self.width(context)
+        try:
+            search = mbdp_search(model, self.layers, width, seed=context.rng, discount=context.discount,
+                                 rounds=PERIODIC_ROUNDS, deadline=context.deadline)
+        except ValueError:  # the flat joint tables do not fit (ResourceError) or too many agents
+            return ImprovePlanner()(context.fresh())
+        scale = reward_scale(model, context.discount)
+        if interface_entries(model, moore_sizes(search.policy)) > CHEAP or context.late():
+            return self._as_found(context, search, scale)
+        first = Record(0, scale.likelihood(search.value), search.value, context.clock.seconds(), 0, 0, "mbdp")
+        context.report(first, search.policy)
+        start = None
+        if context.state is None:
+            start = JointPolicy([smoothed(c, width) for c in search.policy.controllers])
+        run = em_run(context, start)
+        if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
+            run = improve_run(context, run)
+        history = [first] + [r.renumbered(1 + i) for i, r in enumerate(run.history)]
+        kept = run.value >= search.value or run.interrupted
+        return RunResult(policy=run.policy if kept else search.policy, value=run.value if kept else search.value,
+                         likelihood=run.likelihood if kept else first.likelihood, history=history,
+                         converged=run.converged, stopped=run.stopped, interrupted=run.interrupted and kept,
+                         seed=context.seed, restart=context.restart, planner=self.name, state=run.state)
+
+    def _as_found(self, context, search, scale) -> RunResult:
+        """The MBDP controller as the result: its value the search's periodic evaluation (iterated to
+        :data:`~decpomdp.planners.mbdp.EVALUATION_TOL`), or evaluate's where that is approximate."""
+        policy, value = search.policy, search.value
+        if not context.engines.reported().plan(context.model, policy).exact:
+            value = context.reported_value(policy)
+        record = Record(0, scale.likelihood(value), value, context.clock.seconds(), 0, 0, "mbdp")
+        context.report(record, policy)
+        return RunResult(policy=policy, value=value, likelihood=record.likelihood, history=[record],
+                         stopped=StopReason.FINISHED, seed=context.seed, restart=context.restart, planner=self.name)

@@ -1,0 +1,42 @@
+"""Solves: settings, the schedule of planners over the restarts, running them here, in worker
+processes or on Dask, checkpoints and resume, and the result document.
+
+:func:`solve` runs every restart through the planner that
+``Settings.algorithm`` names (:mod:`.schedules`), the same way whichever
+planner it is: restarts, workers, time limits, Ctrl-C, checkpoints and the
+result file know nothing of what a planner does.
+"""
+
+from .checkpoint import DEFAULT_CHECKPOINT_EVERY, Checkpoint, CheckpointError, Checkpointer, load_checkpoint
+from .document import read_result, result_document, result_runs, write_result
+from .restarts import restart_seed, restart_seeds, run_restart, start_policy
+from .results import SolveResult
+from .schedules import SCHEDULES, algorithm_names, schedule_for
+from .settings import TIME_LIMIT_RESTARTS, Execution, Settings, SettingsError
+from .solve import resume, solve
+
+__all__ = [
+    "Checkpoint",
+    "CheckpointError",
+    "Checkpointer",
+    "DEFAULT_CHECKPOINT_EVERY",
+    "Execution",
+    "SCHEDULES",
+    "Settings",
+    "SettingsError",
+    "SolveResult",
+    "TIME_LIMIT_RESTARTS",
+    "algorithm_names",
+    "load_checkpoint",
+    "read_result",
+    "restart_seed",
+    "restart_seeds",
+    "result_document",
+    "result_runs",
+    "resume",
+    "run_restart",
+    "schedule_for",
+    "solve",
+    "start_policy",
+    "write_result",
+]

@@ -1,0 +1,98 @@
+"""Restarts: reproducible seeds and the one function that runs restart ``k`` with its planner.
+
+Restart ``k`` of a solve draws everything random from the ``k``-th child of
+``numpy.random.SeedSequence(seed)`` (or continues a saved state), and the
+planners are deterministic given their draws, so a restart's result depends
+only on the settings and ``k``, whether it runs here, in a worker process
+or on a Dask cluster (:mod:`decpomdp.solver.parallel`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..controllers import JointPolicy, random_policy
+from ..planners import Context, run_planner
+from ..runs import Clock, RunResult
+from .schedules import schedule_for
+
+
+def restart_seeds(seed, restarts: int) -> list:
+    """Independent, reproducible seeds for each restart (numpy SeedSequence spawn).
+
+    Child ``k`` depends only on ``seed`` and ``k`` (not on ``restarts``), so
+    restart ``k`` starts from the same policy however the restarts are split
+    among workers.
+
+    Examples
+    --------
+    >>> restart_seeds(0, 3)[2].spawn_key == restart_seeds(0, 8)[2].spawn_key
+    True
+    """
+    return np.random.SeedSequence(seed).spawn(restarts)
+
+
+def restart_seed(seed, k: int) -> np.random.SeedSequence:
+    """Restart ``k``'s child of ``SeedSequence(seed)`` (``restart_seeds(seed, n)[k]`` for any ``n > k``).
+
+    Examples
+    --------
+    >>> restart_seed(0, 2).spawn_key == restart_seeds(0, 3)[2].spawn_key
+    True
+    """
+    return np.random.SeedSequence(seed, spawn_key=(k,))
+
+
+def start_policy(model, nodes, seed, k: int, restarts: int | None = None) -> JointPolicy:
+    """EM's restart ``k``'s random Moore starting policy (drawn from restart ``k``'s seed).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m = dp.models.dectiger()
+    >>> a, b = start_policy(m, 2, 0, 1), start_policy(m, 2, 0, 1, 4)
+    >>> bool((a.controllers[0].pi == b.controllers[0].pi).all())
+    True
+    """
+    return random_policy(model, nodes, seed=np.random.default_rng(restart_seed(seed, k)))
+
+
+def run_restart(model, k: int, state, settings, clock: Clock | None = None, callback=None, on_state=None,
+                schedule=None) -> RunResult:
+    """Restart ``k`` of a solve with ``settings``: the planner the schedule names for it, run
+    from its start or on from ``state``.
+
+    Parameters
+    ----------
+    model : DecPOMDP
+    k : int
+    state : object or None
+        What restart ``k`` saved when it was cut (EM's state), or None.
+    settings : Settings
+    clock : Clock, optional
+        The solve's clock and deadline (default: started now, no limit).
+    callback : callable, optional
+        ``callback(record, policy)`` for every record; True stops the run.
+    on_state : callable, optional
+        ``on_state(state)`` after every resumable step (checkpoints).
+    schedule : optional
+        The schedule (default: the one ``settings.algorithm`` names).
+
+    Raises
+    ------
+    PlannerError
+        The planner failed; the message names it and the restart.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m = dp.models.dectiger(); s = dp.Settings(nodes=2, restarts=2, max_iter=5)
+    >>> r = run_restart(m, 1, None, s)
+    >>> r.seed, r.planner
+    ((0, 1), 'improve')
+    """
+    schedule = schedule_for(settings.algorithm) if schedule is None else schedule
+    name, planner = schedule.planner_for(model, settings, k)
+    context = Context(model, settings, k, restart_seed(settings.seed, k), Clock.started() if clock is None else clock,
+                      name, state, callback, on_state)
+    return run_planner(planner, context)

@@ -1,0 +1,44 @@
+"""What a solve returns: the best of its restarts' runs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..controllers import JointPolicy
+from ..runs import RunResult
+
+
+@dataclass(kw_only=True)
+class SolveResult:
+    """The best of a solve's restarts.
+
+    Attributes
+    ----------
+    policy, value, likelihood, history : of the best run
+    runs : list of RunResult
+        One per restart that has a result, in restart order (all restarts
+        unless the solve was interrupted or a planner failed).
+    interrupted : bool
+        Stopped by Ctrl-C/SIGTERM; ``policy`` is the best so far.
+    exact : bool
+        Whether ``value`` (and every run's) is exact, or the factored
+        engine's approximation (the model is too large for the exact engines).
+    estimate : SimulationResult or None
+        Where ``value`` is approximate: the Monte Carlo estimate of the
+        policy's value (``Settings.episodes`` episodes, seeded by the solve's
+        seed; ``decpomdp simulate --episodes N --seed S`` repeats it).
+    """
+
+    policy: JointPolicy
+    value: float
+    likelihood: float
+    history: list
+    runs: list
+    interrupted: bool = False
+    exact: bool = True
+    estimate: object = None
+
+    @property
+    def best(self) -> RunResult:
+        """The run of ``policy``."""
+        return max(self.runs, key=lambda r: r.value)

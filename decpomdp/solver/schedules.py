@@ -1,0 +1,124 @@
+"""Schedules: which planner runs restart ``k`` of a solve, for each algorithm.
+
+``Settings.algorithm`` names either a schedule of :data:`SCHEDULES` or a
+planner (:func:`decpomdp.planners.planner_names`), which then runs every
+restart (:class:`Every`).  The one built-in schedule, ``pipeline`` (the
+default), gives restart ``k`` the planner ``SCHEDULE[k % len(SCHEDULE)]``
+(:data:`SCHEDULE_MANY` above two agents); each planner draws from restart
+``k``'s seed, so a restart's result depends only on the settings and ``k``,
+wherever it runs:
+
+* ``improve``: EM's restart ``k`` (the same random Moore FSC as
+  ``algorithm="em"``) with rounding and sweeps; restart 0 is always this
+  one, so a solve never ends below plain EM's first restart;
+* ``periodic`` (layers x width): MBDP periodic starts, EM and sweeps from them;
+* ``mealy``: EM from a random 1-node Mealy controller, or, where its EM is
+  not cheap, the periodic start :data:`FALLBACK`;
+* ``open-loop``: the best one-node policy, swept and grown.
+
+A schedule is any object with ``planner_for(model, settings, k) -> (name,
+planner)``; the solver asks it once per restart and runs what it names the
+same way for every planner.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..em.options import SettingsError
+from ..planners import (ImprovePlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner, PlannerError, get_planner,
+                        planner_names)
+from ..planners.periodic import CHEAP, interface_entries
+from ..planners.registry import reserve
+
+_IMPROVE = ImprovePlanner()
+
+#: Two agents: restart k's planner.  Measured (gamma 0.9, ``benchmarks/results/quality.md``): 3 x 3 gives
+#: Dec-Tiger 13.45, 5 x 3 box pushing 199.8, 3 x 5 Mars 24.4, a 1-node Mealy controller recycling 31.929.
+#: Restart 0 is EM's restart 0 with its sweeps (recycling with 2 nodes: periodic 3 x 2 alone gives
+#: 26.3, EM 31.496).
+SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0), MealyPlanner(1), PeriodicPlanner(5, 0), PeriodicPlanner(3, 2),
+            OpenLoopPlanner(), PeriodicPlanner(4, 0), PeriodicPlanner(3, 1))
+
+#: More than two agents: every other restart is EM's with sweeps.  MBDP's joint trees (width ** agents)
+#: force narrow layers there, and EM from random starts finds the sensor networks' best values.
+SCHEDULE_MANY = (_IMPROVE, PeriodicPlanner(3, 0), _IMPROVE, OpenLoopPlanner(), _IMPROVE, MealyPlanner(1),
+                 _IMPROVE, PeriodicPlanner(4, 0))
+
+#: A Mealy start whose EM is not cheap is replaced by this periodic start.
+FALLBACK = PeriodicPlanner(4, 1)
+
+
+@dataclass(frozen=True)
+class Every:
+    """One planner for every restart (``algorithm`` naming a planner)."""
+
+    name: str
+    planner: object
+
+    def planner_for(self, model, settings, k: int) -> tuple:
+        return self.name, self.planner
+
+
+class Pipeline:
+    """The default schedule (see the module notes).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m, s = dp.models.dectiger(), dp.Settings()
+    >>> [Pipeline().planner_for(m, s, k)[0] for k in range(4)]
+    ['improve', 'periodic', 'mealy', 'periodic']
+    """
+
+    name = "pipeline"
+
+    def planner_for(self, model, settings, k: int) -> tuple:
+        schedule = SCHEDULE if model.n_agents <= 2 else SCHEDULE_MANY
+        planner = schedule[k % len(schedule)]
+        if isinstance(planner, MealyPlanner):
+            sizes = [planner.nodes * (a.observation.size + 1) for a in model.agents]
+            if interface_entries(model, sizes) > CHEAP:
+                planner = FALLBACK
+        return planner.name, planner
+
+    def __reduce__(self):
+        return (Pipeline, ())
+
+
+#: The built-in schedules by name.
+SCHEDULES = {"pipeline": Pipeline()}
+for _name in SCHEDULES:
+    reserve(_name)
+
+
+def schedule_for(algorithm: str):
+    """The schedule ``algorithm`` names: a built-in schedule, or :class:`Every` with the planner of
+    that name (a :class:`~decpomdp.planners.PlannerError` listing the names if there is none)."""
+    if algorithm in SCHEDULES:
+        return SCHEDULES[algorithm]
+    return Every(algorithm, get_planner(algorithm))
+
+
+def algorithm_names() -> list:
+    """Every valid ``Settings.algorithm``: the schedules, then the planners.
+
+    Examples
+    --------
+    >>> algorithm_names()[:4]
+    ['pipeline', 'em', 'improve', 'mealy']
+    """
+    return sorted(SCHEDULES) + [n for n in planner_names() if n not in SCHEDULES]
+
+
+def check_algorithm(name) -> str:
+    """``name`` if it is a schedule or a planner, else a :class:`~decpomdp.em.SettingsError` listing them."""
+    if not isinstance(name, str):
+        raise SettingsError(f"algorithm must be a name, got {name!r}")
+    if name in SCHEDULES:
+        return name
+    try:
+        get_planner(name)
+    except PlannerError as exc:
+        raise SettingsError(f"algorithm: {exc}") from None
+    return name
