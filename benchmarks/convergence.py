@@ -37,7 +37,8 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
-from decpomdp.em import Settings, run_em, start_policy  # noqa: E402
+from decpomdp.solver import Settings, start_policy  # noqa: E402
+from decpomdp.em import run_em  # noqa: E402
 from decpomdp.em.accelerate import ACCELERATORS  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent

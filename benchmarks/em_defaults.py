@@ -23,7 +23,8 @@ import numpy as np  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
 from decpomdp.controllers import FSC, JointPolicy  # noqa: E402
-from decpomdp.em import restart_seeds, run_em  # noqa: E402
+from decpomdp.solver import restart_seeds  # noqa: E402
+from decpomdp.em import run_em  # noqa: E402
 
 PROBLEMS = Path(__file__).resolve().parent.parent.parent / "shared" / "problems"
 CHECKPOINTS = [100, 300, 1000, 2000, 3000, 4000, 5000, 6000]

@@ -10,7 +10,7 @@ same policy, median over repeats:
   propagation) or ``sparse`` (the joint chain as a block-sparse matrix over
   reachable state pairs, GMRES preconditioned by the chain averaged over
   nodes);
-* reference: :func:`decpomdp.em.reference.paper_em_iteration` with
+* reference: :func:`decpomdp.em.paper.paper_em_iteration` with
   ``steps=150``: the explicit joint Markov chain of the paper's equation (1)
   as a dense (nodes x states) matrix, built with ``numpy.einsum`` every
   iteration, 150 matrix-vector products each way for the messages, one einsum
@@ -53,7 +53,7 @@ from pathlib import Path  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
 from decpomdp.em import em_iteration  # noqa: E402
-from decpomdp.em.reference import paper_em_iteration, paper_tables  # noqa: E402
+from decpomdp.em.paper import paper_em_iteration, paper_tables  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 PROBLEMS = REPO.parent / "shared" / "problems"

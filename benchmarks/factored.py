@@ -15,7 +15,7 @@ Three tables (issue 13), printed and written to ``benchmarks/results/factored.md
 3. **Quality at scale** for N = 5, 10, 20, 30, 50: the simulated value
    (``--episodes``, 95% interval) of the EM policy (``dp.solve``, default
    settings but ``--restarts``/``--max-iter``), of the hand-written baseline
-   (:func:`decpomdp.controllers.baseline_policy`) and of the best of the
+   (:func:`decpomdp.planners.baseline_policy`) and of the best of the
    random starts, each simulated with the same episodes and seed.
 
 Run ``OPENBLAS_NUM_THREADS=1 python benchmarks/factored.py`` (about 20 minutes on
@@ -49,9 +49,9 @@ from pathlib import Path
 import numpy as np
 
 import decpomdp as dp
-from decpomdp.controllers import baseline_policy
+from decpomdp.planners import baseline_policy
 from decpomdp.em import em_iteration, m_step, run_em
-from decpomdp.em.restarts import start_policy
+from decpomdp.solver.restarts import start_policy
 from decpomdp.inference import reward_scale
 from decpomdp.inference.engines.factored import FactoredEngine
 

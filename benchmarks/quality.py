@@ -4,7 +4,7 @@ For each problem, ``dp.solve`` runs twice with seed 0, default settings
 (3 nodes) and a time budget of ``--time-limit`` seconds (restarts until the
 budget is spent): once with ``algorithm="em"`` (the paper's EM, SQUAREM
 accelerated, as ``decpomdp solve --algorithm em``) and once with
-``algorithm="pipeline"`` (:mod:`decpomdp.em.pipeline`).  The two runs of a
+``algorithm="pipeline"`` (:mod:`decpomdp.solver.schedules`).  The two runs of a
 problem run side by side in two processes, so they share the machine's load
 alike.  The table gives the best and median value over the restarts that
 finished, the best policy's controller sizes, restarts done and seconds;
@@ -111,8 +111,8 @@ def run(name: str, algorithm: str, time_limit: float) -> dict:
            "evaluate_matches": abs(check - result.value) <= 1e-9,
            "best_restart": max(result.runs, key=lambda r: r.value).restart}
     if name in RELATIVE and algorithm == "em":
-        from decpomdp.em.pipeline import open_loop
-        row["one_node"] = open_loop(model)[1]
+        from decpomdp.planners import best_open_loop
+        row["one_node"] = best_open_loop(model)[1]
     return row
 
 

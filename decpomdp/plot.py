@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .em.document import read_result, result_runs
+from .solver.document import read_result, result_runs
 
 #: Default picture size in pixels (width, height) and resolution.
 DEFAULT_SIZE = (1000, 700)

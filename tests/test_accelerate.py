@@ -7,7 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import decpomdp as dp
-from decpomdp.em import Settings, load_checkpoint, m_step, resume, run_em, solve
+from decpomdp.solver import Settings, load_checkpoint, resume, solve
+from decpomdp.em import m_step, run_em
 from decpomdp.em.accelerate import project
 from decpomdp.inference import plan, reward_scale
 from builders import random_flat_model as random_model, factored_node_controller

@@ -2,7 +2,10 @@
 
 Layers, lowest first: ``files`` and ``dbn`` (variables, factors, two-slice
 networks, contraction planning) <- ``models`` <- ``controllers`` <-
-``inference`` <- ``em`` <- ``cli``, ``plot``, ``draw``; the package root
+``inference`` and ``runs`` (records, stop reasons, run results, the clock)
+<- ``em`` (the EM algorithm) <- ``planners`` (the planner protocol and the
+planners) <- ``solver`` (settings, schedules, restarts, workers,
+checkpoints, result files) <- ``cli``, ``plot``, ``draw``; the package root
 gathers the public API.  A module may import its own layer or lower ones,
 at module level: an import inside a function would hide a cycle.
 """
@@ -16,9 +19,9 @@ import pytest
 import decpomdp as dp
 
 PACKAGE = Path(dp.__file__).resolve().parent
-LAYERS = {"files": 0, "dbn": 0, "models": 1, "controllers": 2, "inference": 3, "em": 4, "cli": 5, "plot": 5,
-          "draw": 5}
-ROOT_LAYER = 6
+LAYERS = {"files": 0, "dbn": 0, "models": 1, "controllers": 2, "inference": 3, "runs": 3, "em": 4, "planners": 5,
+          "solver": 6, "cli": 7, "plot": 7, "draw": 7}
+ROOT_LAYER = 8
 
 
 def module_name(path: Path) -> str:

@@ -15,7 +15,8 @@ import pytest
 
 import decpomdp as dp
 from decpomdp import cli
-from decpomdp.em import load_checkpoint, run_em, start_policy
+from decpomdp.solver import load_checkpoint, start_policy
+from decpomdp.em import run_em
 
 REPO = Path(__file__).resolve().parent.parent
 MODEL = dp.models.dectiger()

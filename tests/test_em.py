@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 import decpomdp as dp
 from decpomdp.controllers import FSC, JointPolicy
 from decpomdp.em import em_iteration, run_em
-from decpomdp.em.reference import paper_em_iteration
+from decpomdp.em.paper import paper_em_iteration
 from decpomdp.inference import reference_value, reward_scale
 from decpomdp.models.flat import from_joint_tables, make_agents
 from builders import factored_node_controller

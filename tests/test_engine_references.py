@@ -23,7 +23,7 @@ import pytest
 import decpomdp as dp
 from decpomdp.controllers import FSC, JointPolicy
 from decpomdp.em import em_iteration, pool
-from decpomdp.em.reference import paper_em_iteration
+from decpomdp.em.paper import paper_em_iteration
 from decpomdp.inference import DENSE_LIMIT, reference_local_e_step, reference_value, reward_scale
 from decpomdp.inference.engines.general import SeriesEngine
 from decpomdp.inference.messages import linear_messages

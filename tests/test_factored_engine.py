@@ -179,7 +179,7 @@ def test_the_plan_picks_the_factored_engine_past_the_exact_bound_and_says_why():
 
 def test_monte_carlo_agrees_with_the_approximate_value_where_the_exact_engines_do_not_fit():
     m = dp.models.firefighting(6)
-    pol = dp.controllers.baseline_policy(m)
+    pol = dp.planners.baseline_policy(m)
     approx = dp.evaluate(m, pol)
     r = dp.simulate(m, pol, episodes=4000, seed=1)
     # The approximation error on small fire fighting is a few per cent; the interval is ~1%.

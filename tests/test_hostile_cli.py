@@ -18,7 +18,7 @@ import decpomdp as dp
 from decpomdp import cli
 from decpomdp.cli import main
 from decpomdp.controllers import joint
-from decpomdp.em.document import result_document
+from decpomdp.solver.document import result_document
 
 
 @pytest.fixture

@@ -9,7 +9,7 @@ import pytest
 
 import decpomdp as dp
 from decpomdp import cli
-from decpomdp.em import CheckpointError, solve
+from decpomdp.solver import CheckpointError, solve
 from decpomdp.files import atomic_write, remove_stale_temporaries
 
 

@@ -1,4 +1,4 @@
-"""Deterministic improvement (sweeps, polish, growth), the improve algorithm and the time budget."""
+"""Deterministic improvement (sweeps, rounding, growth), the improve algorithm and the time budget."""
 
 import json
 import time
@@ -11,7 +11,9 @@ from hypothesis import strategies as st
 import decpomdp as dp
 from builders import random_flat_model as random_model
 from decpomdp import cli
-from decpomdp.em.improve import Grower, Improver, grown, polish, round_policy
+from decpomdp.planners import Context
+from decpomdp.planners.improve import GAIN_TOL, Grower, Improver, grown, improve_run, round_policy
+from decpomdp.runs import RunResult
 from decpomdp.inference import reference_value, reward_scale
 
 
@@ -66,13 +68,17 @@ def test_node_gains_sum_to_the_expected_counts_on_every_engine():
                 np.testing.assert_allclose(c.nu * g.start, counts[i]["nu"], rtol=1e-8, atol=1e-12)
 
 
-def test_polish_is_never_worse_than_the_policy_or_its_rounding():
+def test_improving_a_run_is_never_worse_than_its_policy_or_the_rounding():
     m = dp.models.broadcast_channel()
     for seed in range(4):
         p = dp.random_policy(m, 3, seed=seed)
-        better, v = polish(m, p)
-        assert v >= dp.evaluate(m, p) - 1e-12 and v >= dp.evaluate(m, round_policy(p)) - 1e-12
-        assert v == pytest.approx(dp.evaluate(m, better), abs=1e-12)
+        v0 = dp.evaluate(m, p)
+        context = Context(m, dp.Settings(nodes=3), seed, np.random.SeedSequence(seed))
+        run = improve_run(context, RunResult(policy=p, value=v0, likelihood=reward_scale(m).likelihood(v0)))
+        slack = GAIN_TOL * max(1.0, abs(v0))  # a rounding gaining less is not taken
+        assert run.value >= v0 - 1e-12 and run.value >= dp.evaluate(m, round_policy(p)) - slack
+        assert run.value == pytest.approx(dp.evaluate(m, run.policy), abs=1e-12)
+        assert [h.value for h in run.history] == sorted(h.value for h in run.history)
 
 
 def test_a_grown_controller_has_the_value_of_the_original_until_the_new_node_changes():

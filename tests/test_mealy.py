@@ -16,8 +16,9 @@ import pytest
 import decpomdp as dp
 from decpomdp.cli import main
 from decpomdp.controllers import FSC, JointPolicy, Mealy
-from decpomdp.em import Settings, load_checkpoint, m_step, run_em
-from decpomdp.em.checkpoint import Checkpointer
+from decpomdp.solver import Settings, load_checkpoint
+from decpomdp.em import m_step, run_em
+from decpomdp.solver.checkpoint import Checkpointer
 from decpomdp.em.mstep import normalize_counts
 from decpomdp.inference import reference_value
 from decpomdp.models.flat import from_joint_tables, make_agents

@@ -1,4 +1,4 @@
-"""Periodic controllers (decpomdp.controllers.periodic) and the MBDP start (decpomdp.em.mbdp).
+"""Periodic controllers (decpomdp.controllers.periodic) and the MBDP start (decpomdp.planners.mbdp).
 
 References are independent of the code under test: hand-derived values, the
 brute-force flattened chain (``reference_value``), explicit recursion over
@@ -14,8 +14,9 @@ import pytest
 import decpomdp as dp
 from decpomdp.controllers import (FSC, JointPolicy, PolicyError, check_periodic, layer_of, periodic_from_choices,
                                   periodic_fsc, periodic_mask)
-from decpomdp.em import mbdp_search, mbdp_start, run_em
-from decpomdp.em import mbdp as mbdp_module
+from decpomdp.planners import mbdp_search, mbdp_start
+from decpomdp.em import run_em
+from decpomdp.planners import mbdp as mbdp_module
 from decpomdp.files import ResourceError
 from decpomdp.inference import EvaluationError, reference_value
 from decpomdp.inference.reference import flat_tables, joint_policy_tables

@@ -1,4 +1,4 @@
-"""The pipeline algorithm (issue 12): its starts, reported values, time limit, Mealy drawings."""
+"""The pipeline schedule and its planners: starts, reported values, time limit, Mealy drawings."""
 
 import itertools
 import json
@@ -14,32 +14,38 @@ from builders import random_flat_model as random_model
 from decpomdp import cli
 from decpomdp.controllers import FSC, Mealy
 from decpomdp.draw import draw_policy, policy_dot
-from decpomdp.em import Settings, pipeline
-from decpomdp.em.mbdp import mbdp_search
-from decpomdp.em.restarts import run_restart
-from decpomdp.inference import reference_value
 from decpomdp.controllers import JointPolicy
-
+from decpomdp.inference import reference_value
+from decpomdp.planners import Context, best_open_loop, grow_run
+from decpomdp.planners import open_loop as open_loop_module
+from decpomdp.planners import periodic as periodic_module
+from decpomdp.planners.mbdp import mbdp_search
+from decpomdp.runs import RunResult
+from decpomdp.solver import Settings
+from decpomdp.solver import schedules as pipeline
+from decpomdp.solver.restarts import run_restart
 
 
 
 def test_the_schedule_takes_turns(problems):
     m = dp.models.dectiger()
-    kinds = [pipeline.start_kind(m, Settings(algorithm="pipeline"), k)[0] for k in range(9)]
-    assert kinds == ["moore", "periodic", "mealy", "periodic", "periodic", "open-loop", "periodic", "periodic",
-                     "moore"]
+    schedule = pipeline.Pipeline()
+    kinds = [schedule.planner_for(m, Settings(algorithm="pipeline"), k)[0] for k in range(9)]
+    assert kinds == ["improve", "periodic", "mealy", "periodic", "periodic", "open-loop", "periodic", "periodic",
+                     "improve"]
+    assert [p.layers for p in pipeline.SCHEDULE if isinstance(p, dp.planners.PeriodicPlanner)] == [3, 5, 3, 4, 3]
     # Above two agents every other restart is EM's (with its sweeps).
-    many = [pipeline.start_kind(dp.models.get("dectiger:3"), Settings(algorithm="pipeline"), k)[0] for k in range(4)]
-    assert many == ["moore", "periodic", "moore", "open-loop"]
+    many = [schedule.planner_for(dp.models.get("dectiger:3"), Settings(), k)[0] for k in range(4)]
+    assert many == ["improve", "periodic", "improve", "open-loop"]
     # A 1-node Mealy controller on Mars is 256 x 9^2 interface entries: not cheap, a periodic start instead.
     mars = dp.load(problems / "Mars.dpomdp", discount=0.9)
-    assert pipeline.start_kind(mars, Settings(), 2) == pipeline.FALLBACK
+    assert schedule.planner_for(mars, Settings(), 2)[1] == pipeline.FALLBACK
 
 
 def test_dectiger_restart_1_passes_13_and_reports_the_exact_value():
     m = dp.models.dectiger().with_discount(0.9)
     s = Settings(algorithm="pipeline", max_iter=300)
-    r = run_restart(m, 1, None, s, time.perf_counter())
+    r = run_restart(m, 1, None, s)
     assert r.value == pytest.approx(13.4486, abs=1e-3)  # always listening: -20; Peri: 13.45
     assert abs(r.value - dp.evaluate(m, r.policy)) <= 1e-9
     assert abs(r.value - reference_value(m, r.policy)) <= 1e-9
@@ -50,17 +56,17 @@ def test_dectiger_restart_1_passes_13_and_reports_the_exact_value():
 def test_restart_2_is_recycling_s_one_node_mealy_controller():
     m = dp.models.get("recycling").with_discount(0.9)
     s = Settings(algorithm="pipeline", max_iter=500, restarts=11)
-    values = [run_restart(m, k, None, s, time.perf_counter()) for k in (2, 10)]  # both Mealy restarts
+    values = [run_restart(m, k, None, s) for k in (2, 10)]  # both Mealy restarts
     assert all(isinstance(c, Mealy) and c.size == 1 for r in values for c in r.policy.controllers)
     assert max(r.value for r in values) == pytest.approx(31.929, abs=1e-3)
 
 
 def test_an_mbdp_controller_kept_as_it_is_reports_evaluate_s_value(monkeypatch):
-    monkeypatch.setattr(pipeline, "CHEAP", 0)  # no EM: the MBDP controller is the result
+    monkeypatch.setattr(periodic_module, "CHEAP", 0)  # no EM: the MBDP controller is the result
     for spec in ("broadcast", "meeting", "dectiger:3"):
         m = dp.models.get(spec).with_discount(0.9)
-        r = run_restart(m, 1, None, Settings(algorithm="pipeline"), time.perf_counter())
-        assert r.stopped == "mbdp" and [h.phase for h in r.history] == ["mbdp"]
+        r = run_restart(m, 1, None, Settings(algorithm="pipeline"))
+        assert r.stopped == "finished" and [h.phase for h in r.history] == ["mbdp"] and r.state is None
         assert abs(r.value - dp.evaluate(m, r.policy)) <= 1e-9, spec
 
 
@@ -78,7 +84,7 @@ def test_mbdp_values_equal_the_brute_force_value_of_the_plain_fsc(seed, n_agents
 
 def test_open_loop_is_the_best_one_node_policy_by_enumeration():
     m = dp.models.get("dectiger:3").with_discount(0.9)
-    policy, value = pipeline.open_loop(m)
+    policy, value = best_open_loop(m)
     A = [a.action.size for a in m.agents]
     best = max(reference_value(m, dp.JointPolicy([FSC.deterministic([a], [[0, 0]], n) for a, n in zip(j, A)]))
                for j in itertools.product(*(range(n) for n in A)))
@@ -87,9 +93,9 @@ def test_open_loop_is_the_best_one_node_policy_by_enumeration():
 
 
 def test_open_loop_by_coordinate_ascent_beyond_the_enumeration(monkeypatch):
-    monkeypatch.setattr(pipeline, "OPEN_LOOP_ENUMERATION", 1)
+    monkeypatch.setattr(open_loop_module, "OPEN_LOOP_ENUMERATION", 1)
     m = dp.models.dectiger()
-    policy, value = pipeline.open_loop(m)
+    policy, value = best_open_loop(m)
     assert [c.size for c in policy.controllers] == [1, 1]
     assert value == pytest.approx(-20.0, abs=1e-9)  # always listen is the best one-node policy
 
@@ -185,7 +191,7 @@ def test_the_pipeline_resumes_and_runs_on_workers_to_the_sequential_result(tmp_p
 
     first = dp.solve(m, **fields, callback=ctrl_c, checkpoint=path)
     assert first.interrupted
-    again = dp.em.resume(m, path)
+    again = dp.solver.resume(m, path)
     assert [r.value for r in again.runs] == [r.value for r in reference.runs]
     assert [len(r.history) for r in again.runs] == [len(r.history) for r in reference.runs]
     there = dp.solve(m, **fields, workers=2)
@@ -195,11 +201,12 @@ def test_the_pipeline_resumes_and_runs_on_workers_to_the_sequential_result(tmp_p
 
 @pytest.mark.parametrize("name,cap", [("meeting", 3), ("recycling", 2), ("meeting", (2, 1))])
 def test_growth_adds_nodes_up_to_the_cap_only_where_the_exact_value_rises(name, cap):
-    from decpomdp.em.pipeline import _open_loop_result, grow_run, open_loop
     m = dp.models.get(name).with_discount(0.9)
     s = Settings(nodes=cap)
-    p, v = open_loop(m)
-    r = grow_run(m, _open_loop_result(m, 0, s, p, v, time.perf_counter()), s, time.perf_counter())
+    p, v = best_open_loop(m)
+    start = RunResult(policy=p, value=v, likelihood=dp.inference.reward_scale(m).likelihood(v))
+    start.history.append(dp.runs.Record(0, start.likelihood, v, 0.0, 0, 0, "open-loop"))
+    r = grow_run(Context(m, s, 0, np.random.SeedSequence(0)), start)
     caps = [cap] * 2 if isinstance(cap, int) else list(cap)
     sizes = [c.size for c in r.policy.controllers]
     assert all(1 <= n <= c for n, c in zip(sizes, caps)) and sum(sizes) > 2
@@ -230,7 +237,7 @@ def test_a_cut_outside_em_keeps_the_best_policy_its_records_reached(tmp_path):
     assert cut.interrupted and cut.runs[0].stopped == "interrupted"
     assert cut.value == pytest.approx(max(v for k, v in seen if k == 0), abs=1e-9)
     assert cut.value == pytest.approx(dp.evaluate(m, cut.policy), abs=1e-12)
-    again = dp.em.resume(m, path)
+    again = dp.solver.resume(m, path)
     assert [r.value for r in again.runs] == [r.value for r in full.runs]
 
 
@@ -246,7 +253,7 @@ def test_the_result_file_reports_the_sizes_reached(tmp_path, capsys):
 
 
 def test_a_time_limit_without_restarts_restarts_until_the_time_is_up(tmp_path, capsys):
-    from decpomdp.em.settings import TIME_LIMIT_RESTARTS
+    from decpomdp.solver.settings import TIME_LIMIT_RESTARTS
     m = dp.models.dectiger()
     # Short EM restarts (about 60 ms each here), so that even a loaded
     # machine fits several times the default 10 in the limit.

@@ -5,7 +5,7 @@ import pytest
 
 import decpomdp as dp
 from decpomdp.dbn import FactorError
-from decpomdp.em import Settings, SettingsError
+from decpomdp.solver import Settings, SettingsError
 from decpomdp.inference import METHODS
 
 

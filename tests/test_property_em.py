@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 import decpomdp as dp
 from decpomdp.em import em_iteration, m_step
-from decpomdp.em.reference import paper_em_iteration
+from decpomdp.em.paper import paper_em_iteration
 from decpomdp.inference import reference_value, reward_scale
 from decpomdp.inference.engines.general import SeriesEngine
 from decpomdp.models.flat import from_joint_tables, make_agents

@@ -22,7 +22,7 @@ from decpomdp.dbn import Factor
 from decpomdp.dbn import contraction as plans
 from decpomdp.dbn.contraction import Contraction, Gradient, Slot, leave_one_out
 from decpomdp.em import e_step, em_iteration, m_step, normalize_counts, pool
-from decpomdp.em.reference import paper_em_iteration
+from decpomdp.em.paper import paper_em_iteration
 from decpomdp.inference import linear, reward_scale
 from decpomdp.inference.counts import CountPlans, ReferenceCounts
 from decpomdp.inference.locality import components

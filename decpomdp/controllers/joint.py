@@ -52,7 +52,7 @@ AGENT_KEYS = ("nu", "pi", "lam")
 AGENT_TYPES = {"moore": FSC, "mealy": Mealy}
 
 #: Top-level keys of a policy file or result document that readers know
-#: (see :mod:`decpomdp.em.document`); others are reported with a :class:`PolicyWarning`.
+#: (see :mod:`decpomdp.solver.document`); others are reported with a :class:`PolicyWarning`.
 DOCUMENT_KEYS = frozenset({"format", "discount", "agents", "model", "digest", "value", "likelihood", "history",
                            "restarts", "runs", "nodes", "seed", "interrupted", "values", "engine", "estimate",
                            "sizes"})

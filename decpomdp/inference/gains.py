@@ -16,7 +16,7 @@ derivatives of the one-slice network (:mod:`decpomdp.inference.counts`):
 against the current policy is then ``a* = argmax_a R(q, a) + sum_o max_n'
 F(q, a, o, n')`` with the maximising successors: a policy-improvement step
 for one node (Pajarinen & Peltonen's update for periodic controllers), which
-:mod:`decpomdp.em.improve` accepts only when the exact value rises.  The
+:mod:`decpomdp.planners.improve` accepts only when the exact value rises.  The
 start node's worth, ``S(q)``, is the derivative by ``nu``.
 
 :class:`NetworkGains` computes them on the general network; the sparse

@@ -296,10 +296,10 @@ def grow_run(context, run: RunResult) -> RunResult:
     Examples
     --------
     >>> import numpy as np, decpomdp as dp
-    >>> from decpomdp.planners import Context, open_loop
+    >>> from decpomdp.planners import Context, best_open_loop
     >>> from decpomdp.runs import RunResult
     >>> m = dp.models.get("meeting"); ctx = Context(m, dp.Settings(nodes=3), 0, np.random.SeedSequence(0))
-    >>> p, v = open_loop(m)
+    >>> p, v = best_open_loop(m)
     >>> r = grow_run(ctx, RunResult(policy=p, value=v, likelihood=0.5))
     >>> round(v, 3), round(r.value, 3), [c.size for c in r.policy.controllers], r.history[0].phase
     (3.405, 6.36, [3, 3], 'grow')

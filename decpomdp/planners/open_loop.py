@@ -24,7 +24,7 @@ from .registry import builtin
 OPEN_LOOP_ENUMERATION = 256
 
 
-def open_loop(model, discount=None, engines="auto") -> tuple:
+def best_open_loop(model, discount=None, engines="auto") -> tuple:
     """The best one-node (open-loop, each agent repeating one action) policy: ``(policy, value)``;
     every joint action up to :data:`OPEN_LOOP_ENUMERATION`, beyond that coordinate ascent.
 
@@ -34,7 +34,7 @@ def open_loop(model, discount=None, engines="auto") -> tuple:
     Examples
     --------
     >>> import decpomdp as dp
-    >>> p, v = open_loop(dp.models.dectiger())
+    >>> p, v = best_open_loop(dp.models.dectiger())
     >>> round(v, 6), [int(c.pi.argmax()) for c in p.controllers]  # always listen
     (-20.0, [0, 0])
     """
@@ -74,7 +74,7 @@ class OpenLoopPlanner:
     name = "open-loop"
 
     def __call__(self, context) -> RunResult:
-        policy, value = open_loop(context.model, context.discount, context.engines)
+        policy, value = best_open_loop(context.model, context.discount, context.engines)
         scale = reward_scale(context.model, context.discount)
         first = Record(0, scale.likelihood(value), value, context.clock.seconds(), 0, 0, "open-loop")
         context.report(first, policy)

@@ -83,7 +83,7 @@ def _import(name: str):
 
 
 def _source_module(node) -> str | None:
-    """The module whose docstring holds ``node`` ("...: docstring of decpomdp.em.solve.solve")."""
+    """The module whose docstring holds ``node`` ("...: docstring of decpomdp.solver.solve.solve")."""
     source = node.source or ""
     if "docstring of " not in source:
         return None

@@ -17,7 +17,7 @@ hand-written baseline (fight at a house where you see flames).
 import matplotlib.pyplot as plt
 
 import decpomdp as dp
-from decpomdp.controllers import baseline_policy
+from decpomdp.planners import baseline_policy
 
 model = dp.models.get("firefighting:6")
 start = dp.random_policy(model, 2, seed=0)
