@@ -368,7 +368,7 @@ def main(argv=None) -> None:
         "likelihood's relative error against the exact likelihood of the same policy, at every iteration.\n\n"
         + accuracy_table + "\n\n## Time per E-step (median)\n\n" + timing_table
         + "\n\n## Quality at scale\n\n`dp.solve(..., method='factored', algorithm='em')` (default settings otherwise); the EM "
-        "policy, the hand-written baseline (`controllers.baseline_policy`: fight at a house where you see "
+        "policy, the hand-written baseline (`planners.baseline_policy`: fight at a house where you see "
         "flames) and the best of the solve's random starts (by approximate value), each simulated with "
         f"{args.episodes:,} episodes, seed 1.\n\n" + quality_table + "\n")
     print(f"\nwritten {out.with_suffix('.md')} and {out.with_suffix('.json')}")

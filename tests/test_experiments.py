@@ -9,15 +9,8 @@ import pytest
 
 import decpomdp as dp
 from decpomdp.inference import reference_value
-from decpomdp.em import (
-    CheckpointError,
-    Checkpointer,
-    load_checkpoint,
-    resume,
-    run_em,
-    solve,
-    start_policy,
-)
+from decpomdp.em import run_em
+from decpomdp.solver import CheckpointError, Checkpointer, load_checkpoint, resume, solve, start_policy
 
 MODEL = dp.models.dectiger()
 #: A small solve: 4 restarts of 2-node controllers, 60 iterations each of plain

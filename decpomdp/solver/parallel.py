@@ -22,6 +22,7 @@ import concurrent.futures as cf
 import multiprocessing as mp
 import pickle
 import queue as queue_module
+import sys
 import time
 import uuid
 
@@ -218,15 +219,51 @@ class _DaskBackend:
                 self.client.close()
 
 
-def _check_sendable(schedule) -> None:
-    """A schedule whose planner cannot be pickled (a lambda, a function defined inside another)
-    cannot reach a worker process: say so before any work."""
+def _cloudpickle():
+    """cloudpickle, where installed (it comes with dask), else None."""
+    try:
+        import cloudpickle
+    except ImportError:
+        return None
+    return cloudpickle
+
+
+def _loads(payload: bytes):
+    return _cloudpickle().loads(payload)
+
+
+class _ByValue:
+    """A schedule pickled by value with cloudpickle: it arrives in the worker as the schedule itself."""
+
+    def __init__(self, payload: bytes):
+        self.payload = payload
+
+    def __reduce__(self):
+        return (_loads, (self.payload,))
+
+
+def _sendable(schedule):
+    """``schedule`` as it can reach a spawned worker process: by reference where pickle can send it
+    that way (planners defined at the top level of a module or script), else by value with
+    cloudpickle (a lambda, a notebook's or a gallery page's function); else, before any work, a
+    :class:`~decpomdp.planners.PlannerError` saying what to do."""
+    parts = (schedule, getattr(schedule, "planner", None))
+    in_main = any(getattr(p, "__module__", None) == "__main__" or type(p).__module__ == "__main__" for p in parts)
+    interactive = getattr(sys.modules.get("__main__"), "__file__", None) is None  # a notebook, a REPL
     try:
         pickle.dumps(schedule)
+        if not (in_main and interactive):
+            return schedule
+        problem = "it is defined in an interactive session, which worker processes cannot import"
     except (pickle.PicklingError, AttributeError, TypeError) as exc:
-        name = getattr(schedule, "name", "?")
-        raise PlannerError(f"planner {name!r} cannot be sent to worker processes ({type(exc).__name__}: {exc}); "
-                           "define it at the top level of a module or script, or run with workers=1") from None
+        problem = f"{type(exc).__name__}: {exc}"
+    by_value = _cloudpickle()
+    if by_value is not None:
+        return _ByValue(by_value.dumps(schedule))
+    name = getattr(schedule, "name", "?")
+    raise PlannerError(f"planner {name!r} cannot be sent to worker processes ({problem}); define it at the top "
+                       "level of a module or script, install cloudpickle (it sends functions by value), or run "
+                       "with workers=1")
 
 
 def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=None, clock: Clock, callback=None,
@@ -273,7 +310,7 @@ def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=N
     if schedule is None:
         schedule = schedule_for(settings.algorithm)
     if scheduler is None:
-        _check_sendable(schedule)
+        schedule = _sendable(schedule)
     wall = clock.to_wall()
     backend = _DaskBackend(scheduler) if scheduler is not None else _LocalBackend(min(workers, len(jobs)))
     finals: set = set()
