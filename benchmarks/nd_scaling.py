@@ -2,7 +2,7 @@
 
 Sensor-network target tracking (:func:`decpomdp.models.sensor_network`) on a
 **chain** of N sensors (``layout("chain", N)``) with the builder's defaults:
-targets own 3 consecutive cells each (:func:`~decpomdp.models.sensors.partition_cells`),
+targets own 3 consecutive cells each (:func:`~decpomdp.models.builtins.sensors.partition_cells`),
 cycle motion with an "elsewhere" value (4 values per target), reward 80 per
 tracked target, scan cost 1, idle actions, uniform start, discount 0.9.
 2-node controllers, one random start (``dp.random_policy(m, 2, seed=0)``).
@@ -60,7 +60,7 @@ import numpy as np  # noqa: E402
 import decpomdp as dp  # noqa: E402
 from decpomdp.em import run_em  # noqa: E402
 from decpomdp.inference.locality import components  # noqa: E402
-from decpomdp.models.sensors import layout, sensor_network  # noqa: E402
+from decpomdp.models.builtins.sensors import layout, sensor_network  # noqa: E402
 
 SIZES = [5, 10, 20, 50, 100, 200]
 ITERATIONS = 300

@@ -29,7 +29,7 @@ from decpomdp.inference.engines.general import SeriesEngine
 from decpomdp.inference.messages import linear_messages
 from decpomdp.inference.network import compile_network
 from decpomdp.models.flat import from_joint_tables, make_agents
-from decpomdp.models.sensors import sensor_network
+from decpomdp.models.builtins.sensors import sensor_network
 from builders import assert_counts_close, factored_node_controller
 from references import Enumeration, flat_controller
 

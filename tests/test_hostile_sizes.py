@@ -14,7 +14,7 @@ import networkx as nx
 
 import decpomdp as dp
 from decpomdp.cli import main
-from decpomdp.models import sensors
+from decpomdp.models.builtins import sensors
 
 
 def test_partition_cells_searches_each_component_once(monkeypatch):

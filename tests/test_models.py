@@ -10,8 +10,8 @@ import decpomdp as dp
 from decpomdp.models import get as resolve_model
 from decpomdp.inference import flat_tables, reference_value
 from decpomdp.models import BUILTINS, joint_tables
-from decpomdp.models.broadcast import SEND, WAIT
-from decpomdp.models.recycling import BIG, RECHARGE, SMALL
+from decpomdp.models.builtins.broadcast import SEND, WAIT
+from decpomdp.models.builtins.recycling import BIG, RECHARGE, SMALL
 
 BUILDERS = {
     "dectiger": lambda: dp.models.dectiger(),

@@ -25,7 +25,7 @@ from decpomdp.inference import locality, reference_local_e_step
 from decpomdp.inference.locality import components, sub_model
 from decpomdp.models import DecPOMDP
 from builders import assert_counts_close
-from decpomdp.models.sensors import layout, sensor_network
+from decpomdp.models.builtins.sensors import layout, sensor_network
 
 REPO = Path(__file__).resolve().parent.parent
 _spec = importlib.util.spec_from_file_location("nd_files", REPO / "benchmarks" / "nd_files.py")

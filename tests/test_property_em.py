@@ -22,7 +22,7 @@ from decpomdp.em.paper import paper_em_iteration
 from decpomdp.inference import reference_value, reward_scale
 from decpomdp.inference.engines.general import SeriesEngine
 from decpomdp.models.flat import from_joint_tables, make_agents
-from decpomdp.models.random_nd import random_ndpomdp
+from decpomdp.models.builtins.random_nd import random_ndpomdp
 from references import Enumeration
 
 PROPERTY = settings(max_examples=20, deadline=None, derandomize=True)

@@ -27,7 +27,7 @@ from decpomdp.dbn import contraction
 from decpomdp.em import m_step, normalize_counts, run_em
 from decpomdp.inference import reference_value, reward_scale
 from decpomdp.inference.engines.general import SeriesEngine
-from decpomdp.models.sensors import sensor_network
+from decpomdp.models.builtins.sensors import sensor_network
 from references import Enumeration
 
 REPO = Path(__file__).resolve().parent.parent

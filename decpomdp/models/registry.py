@@ -13,16 +13,10 @@ from typing import Callable
 
 import networkx as nx
 
-from .broadcast import broadcast_channel
-from .dectiger import dectiger
-from .firefighting import firefighting
+from .builtins import (LAYOUTS, broadcast_channel, chain, dectiger, firefighting, grid, layout, meeting_grid,
+                       random_coupled, random_layout, random_ndpomdp, recycling_robots, recycling_team, sensor_network)
 from .io import load
-from .meeting import meeting_grid
 from .model import DecPOMDP, ModelError
-from .random_nd import random_coupled, random_ndpomdp
-from .recycling import recycling_robots
-from .recycling_team import recycling_team
-from .sensors import LAYOUTS, chain, grid, layout, random_layout, sensor_network
 
 
 @dataclass(frozen=True)

@@ -18,10 +18,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..models import DecPOMDP, get
-from ..models.firefighting import ACTIONS as FIRE_ACTIONS
-from ..models.firefighting import OBSERVATIONS as FIRE_OBSERVATIONS
-from ..models.recycling_team import ACTIONS as TEAM_ACTIONS
-from ..models.recycling_team import LEVELS
+from ..models.builtins.firefighting import ACTIONS as FIRE_ACTIONS
+from ..models.builtins.firefighting import OBSERVATIONS as FIRE_OBSERVATIONS
+from ..models.builtins.recycling_team import ACTIONS as TEAM_ACTIONS
+from ..models.builtins.recycling_team import LEVELS
 from ..controllers import FSC, JointPolicy, PolicyError
 from .registry import builtin
 

@@ -1,6 +1,6 @@
 """A team of recycling robots on a line (or ring) whose batteries interact:
 a generalisation of Amato, Bernstein & Zilberstein's two recycling robots
-(UAI 2007; :mod:`decpomdp.models.recycling`) to ``N`` robots.
+(UAI 2007; :mod:`decpomdp.models.builtins.recycling`) to ``N`` robots.
 
 The story
 ---------
@@ -41,7 +41,7 @@ Variables and factors
   high;
 * agent ``i`` (named ``"i"``): action ``a_i`` in ``recharge``,
   ``search-small``, ``search-big`` (the two-robot problem's behaviours, in the
-  order of :data:`decpomdp.models.recycling.BEHAVIOUR`), observation ``o_i``
+  order of :data:`decpomdp.models.builtins.recycling.BEHAVIOUR`), observation ``o_i``
   in ``high``, ``low``;
 * ``P(b_i' | b_i, a_i, a_j for the neighbours j)``: the rules above with the
   two-robot problem's numbers (:func:`battery_transition`);
@@ -62,7 +62,8 @@ split into two batteries; tested).
 
 Sizes: ``2**N`` joint states, 3 actions and 2 observations per robot; the
 largest table is a pair's reward over four robots' batteries and actions
-(``2**4 * 3**4 = 1,296`` entries), so 50 robots are declared in milliseconds.
+(``2**4 * 3**4 = 1,296`` entries) whatever ``N``, so the declared tables grow
+linearly with the number of robots.
 """
 
 from __future__ import annotations
@@ -72,8 +73,8 @@ import string
 
 import numpy as np
 
-from ..dbn import Factor, Variable
-from .model import Agent, DecPOMDP
+from ...dbn import Factor, Variable
+from ..model import Agent, DecPOMDP
 from .recycling import BIG, BIG_CAN, HIGH, LOW, RECHARGE, RESCUE, RESCUE_COST, SMALL, SMALL_CAN, STAY_HIGH
 
 #: Action labels, in the order of the two-robot problem's behaviours.

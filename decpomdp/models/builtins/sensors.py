@@ -58,8 +58,8 @@ from typing import Sequence
 import networkx as nx
 import numpy as np
 
-from ..dbn import Factor, Variable, base_name
-from .model import Agent, DecPOMDP
+from ...dbn import Factor, Variable, base_name
+from ..model import Agent, DecPOMDP
 
 NO_TARGET, TARGET = 0, 1
 OBSERVATIONS = ("no-target", "target")

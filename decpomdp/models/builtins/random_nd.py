@@ -21,8 +21,8 @@ import numbers
 import networkx as nx
 import numpy as np
 
-from ..dbn import Factor, Variable
-from .model import Agent, DecPOMDP
+from ...dbn import Factor, Variable
+from ..model import Agent, DecPOMDP
 
 
 def _per_agent(value, n: int, what: str) -> list:

@@ -23,9 +23,9 @@ import itertools
 
 import numpy as np
 
-from ..dbn import Variable
-from .model import DecPOMDP
-from .flat import make_agents, single_state_model
+from ...dbn import Variable
+from ..model import DecPOMDP
+from ..flat import make_agents, single_state_model
 
 STATES = ("tiger-left", "tiger-right")
 ACTIONS = ("listen", "open-left", "open-right")

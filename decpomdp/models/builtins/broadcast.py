@@ -38,9 +38,9 @@ import itertools
 
 import numpy as np
 
-from ..dbn import Variable
-from .model import DecPOMDP
-from .flat import make_agents, single_state_model
+from ...dbn import Variable
+from ..model import DecPOMDP
+from ..flat import make_agents, single_state_model
 
 ACTIONS = ("send", "wait")
 SEND, WAIT = 0, 1

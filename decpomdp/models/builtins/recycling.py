@@ -47,9 +47,9 @@ import itertools
 
 import numpy as np
 
-from ..dbn import Variable
-from .model import DecPOMDP
-from .flat import make_agents, single_state_model
+from ...dbn import Variable
+from ..model import DecPOMDP
+from ..flat import make_agents, single_state_model
 
 #: Action labels and order as in the file (see the module docstring).
 ACTIONS = ("searchbig", "searchlittle", "waitandrecharge")

@@ -40,9 +40,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..dbn import Variable
-from .model import DecPOMDP
-from .flat import make_agents, single_state_model
+from ...dbn import Variable
+from ..model import DecPOMDP
+from ..flat import make_agents, single_state_model
 
 ACTIONS = ("up", "down", "left", "right", "stay")
 STAY = 4

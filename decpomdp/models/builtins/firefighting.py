@@ -43,8 +43,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..dbn import Factor, Variable
-from .model import Agent, DecPOMDP
+from ...dbn import Factor, Variable
+from ..model import Agent, DecPOMDP
 
 ACTIONS = ("left", "right")
 OBSERVATIONS = ("flames", "no-flames")
