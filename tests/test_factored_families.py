@@ -13,11 +13,12 @@ import pytest
 
 import decpomdp as dp
 from decpomdp.cli import main
-from decpomdp.controllers import PolicyError, baseline_policy
-from decpomdp.controllers.baselines import firefighting_baseline, myopic_policy, recycling_team_baseline
+from decpomdp.controllers import PolicyError
+from decpomdp.planners import baseline_policy
+from decpomdp.planners.baselines import firefighting_baseline, myopic_policy, recycling_team_baseline
 from decpomdp.inference import reference_value
 from decpomdp.models import random_coupled, random_ndpomdp, recycling_team
-from decpomdp.models.recycling_team import battery_transition
+from decpomdp.models.builtins.recycling_team import battery_transition
 
 GAMMA = 0.9
 SMALL, BIG = "search-small", "search-big"
