@@ -20,7 +20,7 @@ PROBLEMS = REPO.parent / "shared" / "problems"
 
 sys.path.insert(0, str(REPO))  # run from a checkout without installing
 
-from decpomdp.models.dpomdp import DpomdpParseError, load_dpomdp  # noqa: E402
+from decpomdp.models.formats import DpomdpParseError, load_dpomdp  # noqa: E402
 
 
 def best_time(path: Path, repeat: int):

@@ -15,7 +15,7 @@ import decpomdp as dp
 from decpomdp.cli import main
 from decpomdp.dbn import Factor, Variable
 from decpomdp.models import DecPOMDP, from_joint_tables, joint_tables, make_agents
-from decpomdp.models.dpomdp import DpomdpParseError, load_dpomdp, save_dpomdp
+from decpomdp.models.formats import DpomdpParseError, load_dpomdp, save_dpomdp
 
 # (|S|, |A_i|, |O_i|) from the published definitions of the benchmarks.
 SIZES = {

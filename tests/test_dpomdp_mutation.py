@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from decpomdp.files import ResourceError
 from decpomdp.models import DecPOMDP, joint_tables
-from decpomdp.models.dpomdp import DpomdpParseError, load_dpomdp
+from decpomdp.models.formats import DpomdpParseError, load_dpomdp
 
 SMALL_FILES = ["dectiger", "broadcastChannel", "recycling"]
 

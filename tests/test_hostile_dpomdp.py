@@ -21,7 +21,7 @@ import decpomdp as dp
 from decpomdp.dbn import Factor, Variable
 from decpomdp.files import DEFAULT_MEMORY_LIMIT, MEMORY_LIMIT_VARIABLE, ResourceError, check_memory, parse_size
 from decpomdp.models import BUILTINS, DecPOMDP, ModelError, joint_tables, make_agents
-from decpomdp.models.dpomdp import DpomdpParseError, load_dpomdp, save_dpomdp
+from decpomdp.models.formats import DpomdpParseError, load_dpomdp, save_dpomdp
 
 BASE = """\
 agents: 2
@@ -144,7 +144,7 @@ def test_reward_tables_that_grow_with_the_observations_are_checked(tmp_path):
             .replace("R: * : * : * : * : 1", "R: * : * : * : * : 1\nR: 0 0 : 0 : 1 : 3 4 : 7"))
     path = write(tmp_path, text)
     status, out, err = run_limited(f"""
-        from decpomdp.models.dpomdp import load_dpomdp
+        from decpomdp.models.formats import load_dpomdp
         try:
             load_dpomdp({str(path)!r})
         except ValueError as exc:

@@ -15,7 +15,7 @@ import pytest
 from decpomdp.cli import main
 from decpomdp.files import ResourceError
 from decpomdp.models.flat import joint_tables
-from decpomdp.models.ndpomdp import NdpomdpParseError, NdpomdpWarning, load_ndpomdp
+from decpomdp.models.formats import NdpomdpParseError, NdpomdpWarning, load_ndpomdp
 
 
 def edited(problems, tmp_path, *replacements, name="edited.ndpomdp"):

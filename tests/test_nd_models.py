@@ -23,7 +23,7 @@ from decpomdp.models import get as resolve_model
 from decpomdp.inference import reference_value, value_function
 from decpomdp.models import BUILTINS
 from decpomdp.models.builtins.firefighting import firefighting, house_transition
-from decpomdp.models.ndpomdp import NdpomdpWarning, load_ndpomdp
+from decpomdp.models.formats import NdpomdpWarning, load_ndpomdp
 from decpomdp.models.builtins.random_nd import random_ndpomdp
 from decpomdp.models.builtins.sensors import LAYOUTS, chain, grid, layout, partition_cells, random_layout, sensor_network
 

@@ -3,7 +3,7 @@
 The expected numbers (sizes, links, start states, reward-line counts, the
 worked example's values) are FORMAT.md's, not outputs of our code.  The flat
 reading below is written from FORMAT.md with numpy only and shares nothing
-with ``decpomdp.models.ndpomdp``.
+with ``decpomdp.models.formats`` (the ``.ndpomdp`` parser and builder).
 """
 
 from __future__ import annotations
@@ -17,14 +17,8 @@ import pytest
 import decpomdp as dp
 from decpomdp.inference import reference_value
 from decpomdp.models.flat import joint_tables
-from decpomdp.models.ndpomdp import (
-    DEFAULT_DISCOUNT,
-    NdpomdpParseError,
-    NdpomdpWarning,
-    load_ndpomdp,
-    read_ndpomdp,
-    split_chains,
-)
+from decpomdp.models.formats import NdpomdpParseError, NdpomdpWarning, load_ndpomdp, read_ndpomdp
+from decpomdp.models.formats.ndpomdp_builder import DEFAULT_DISCOUNT, split_chains
 
 # FORMAT.md section 8: n, |X|x|Y|, |A_i|, reward lines (unary, pair, dead), links, b0 state.
 INSTANCES = {

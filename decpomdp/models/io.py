@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .dpomdp import load_dpomdp, save_dpomdp
-from .ndpomdp import load_ndpomdp
+from .formats import load_dpomdp, load_ndpomdp, save_dpomdp
 
 
 def load(path, discount=None, **options):
@@ -18,9 +17,9 @@ def load(path, discount=None, **options):
         Overrides the file's discount (most files say 1; the paper uses 0.9).
     **options
         The reader's options: ``split_observations`` for ``.dpomdp`` (see
-        :func:`~decpomdp.models.dpomdp.load_dpomdp`); ``split_states``,
+        :func:`~decpomdp.models.formats.dpomdp_reader.load_dpomdp`); ``split_states``,
         ``split_tol`` for ``.ndpomdp`` (see
-        :func:`~decpomdp.models.ndpomdp.load_ndpomdp`); ``memory_limit``
+        :func:`~decpomdp.models.formats.ndpomdp_builder.load_ndpomdp`); ``memory_limit``
         for both (bytes or ``"8G"``: files needing more are refused with a
         :class:`~decpomdp.files.ResourceError` before their tables are built;
         default ``DECPOMDP_MEMORY_LIMIT`` or 8 GiB).

@@ -1,4 +1,4 @@
-"""Reading and writing MADP's ``.dpomdp`` files (and SDM'Studio's dialect).
+"""Reading MADP's ``.dpomdp`` files (and SDM'Studio's dialect) into a flat model.
 
 The format (documented in MADP's ``example.dpomdp``) is line based: a preamble
 of ``agents:``, ``discount:``, ``values:``, ``states:``, ``start``,
@@ -44,30 +44,27 @@ or the ``memory_limit`` option says otherwise); an excess raises
 :class:`~decpomdp.files.ResourceError` naming the file, the line, the sizes
 and the limit.
 
-Names written by :func:`save_dpomdp` follow MADP's grammar (a letter, then
-letters, digits, ``_`` or ``-``), so that every reader of the format accepts
-the file; labels that are not such names are written in a changed form, and
-the originals in a ``# decpomdp labels: [...]`` comment line (JSON) just
-before the declaration, which this reader uses while the declaration still
-says what the writer wrote.
+Labels that the writer (:mod:`decpomdp.models.formats.dpomdp_writer`) had
+to change into MADP names are restored from its ``# decpomdp labels: [...]``
+comment lines while the declaration still says what the writer wrote (see
+:mod:`decpomdp.models.formats.dpomdp_names`).
 """
 
 from __future__ import annotations
 
 import difflib
 import gzip
-import itertools
-import json
 import math
 import re
 from pathlib import Path
 
 import numpy as np
 
-from ..dbn import Factor, Variable
-from ..files import check_memory
-from .model import DecPOMDP
-from .flat import joint_tables, make_agents
+from ...dbn import Factor, Variable
+from ...files import check_memory
+from ..flat import make_agents
+from ..model import DecPOMDP
+from .dpomdp_names import IDENTIFIER, LABELS_COMMENT, RESERVED, read_labels_comment, restore
 
 #: Distributions (b0, rows of T and O) must sum to 1 within this tolerance.
 SUM_TOLERANCE = 1e-6
@@ -80,26 +77,17 @@ LABEL_BYTES = 200
 _TOO_LARGE = ("check the declared sizes; a model this large does not fit as dense tables (raise the limit only if "
               "the machine has the memory)")
 
-#: The comment line with a declaration's original labels (see the module notes).
-LABELS_COMMENT = "# decpomdp labels:"
-
 #: The preamble sections, in MADP's order (this reader accepts any order that
 #: keeps ``agents`` before ``actions``/``observations`` and ``states`` before
 #: ``start``).
 PREAMBLE = ("agents", "discount", "values", "states", "start", "actions", "observations")
 
-# MADP's identifiers: a letter, then letters, digits, '_' or '-'.
-_IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_\-]*")
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 # Characters that can occur in a line of numbers; anything else (letters other
 # than e/E, '_' that Python's float() would accept, "nan", "inf") is refused.
 _NUMERIC_TEXT = re.compile(r"[0-9eE.+\-\s]*")
 # Quoted tokens (with \" and \\ escapes), separators, comments and bare tokens.
 _QUOTED_LINE = re.compile(r'"((?:[^"\\]|\\.)*)"|(:)|(#)|([^\s:"#]+)|(")')
-# Words that cannot be unquoted names: MADP's reserved words plus the matrix
-# keywords, which would make ``start: uniform`` ambiguous.
-_RESERVED = frozenset({"agents", "discount", "values", "states", "start", "actions", "observations",
-                       "T", "O", "R", "uniform", "identity"})
 
 
 class DpomdpParseError(ValueError):
@@ -164,11 +152,7 @@ def _put(array, index, value):
     array[index] = value
 
 
-# ---------------------------------------------------------------------------
-# Reading
-# ---------------------------------------------------------------------------
-
-#: Bytes of memory per byte of file text while it is read and split into lines (measured: about 4).
+#: Bytes of memory counted per byte of file text while it is read and split into lines (an upper bound).
 TEXT_BYTES = 6
 
 
@@ -251,12 +235,9 @@ class _Parser:
     def _label_comment(self, text: str, number: int) -> None:
         """Keep the labels of a ``# decpomdp labels: [...]`` comment for the next line (a comment:
         anything unreadable is ignored)."""
-        try:
-            labels = json.loads(text)
-        except (ValueError, RecursionError):
-            return
-        if isinstance(labels, list) and labels and all(isinstance(x, str) for x in labels):
-            self.label_comments[number + 1] = tuple(labels)
+        labels = read_labels_comment(text)
+        if labels is not None:
+            self.label_comments[number + 1] = labels
 
     def _split_quoted(self, raw: str, number: int) -> list:
         fields = [[]]
@@ -340,18 +321,14 @@ class _Parser:
         if len(toks) == 1 and _is_int(toks[0]):
             return tuple(str(i) for i in range(k))
         for t in toks:
-            if not isinstance(t, _Quoted) and (not _IDENTIFIER.fullmatch(t) or t in _RESERVED):
+            if not isinstance(t, _Quoted) and (not IDENTIFIER.fullmatch(t) or t in RESERVED):
                 self.fail(line, f"expected a number of {what} or {what[:-1]} names (a letter followed by "
                                 f"letters, digits, '_' or '-', or a quoted name), found {t!r}")
         if len(set(toks)) != len(toks):
             dupes = sorted({t for t in toks if toks.count(t) > 1})
             self.fail(line, f"{what} names used twice: {dupes}")
-        names = tuple(str(t) for t in toks)
-        original = self.label_comments.get(line)
-        if original is not None and len(set(original)) == len(original) and \
-                tuple(strict_names(original, _PREFIXES[what])) == names:
-            return original  # the labels the writer changed to names (see the module notes)
-        return names
+        # The labels the writer changed to these names, if a comment gives them (see dpomdp_names).
+        return restore(tuple(str(t) for t in toks), self.label_comments.get(line), what)
 
     def data_rows(self, i, rows, line, what, numbers=None):
         """The ``rows`` lines after logical line ``i`` as token lists, checked to
@@ -385,7 +362,7 @@ class _Parser:
             if isinstance(t, _Quoted) or not _NUMBER.fullmatch(t):
                 close = difflib.get_close_matches(str(t).lower(), keywords or ("uniform", "identity"), n=1, cutoff=0.6)
                 hint = f"; did you mean {close[0]!r}?" if close else ""
-                if first and len(toks) == 1 and _IDENTIFIER.fullmatch(t):
+                if first and len(toks) == 1 and IDENTIFIER.fullmatch(t):
                     ok = "".join(f" or {w!r}" for w in keywords)
                     self.fail(number, f"unknown keyword {str(t)!r} ({what}: expected numbers{ok}){hint}")
                 self.fail(number, f"expected a number ({what}), found {str(t)!r}{hint}")
@@ -1044,188 +1021,3 @@ def _split(O, agents, acts, domains):
                domains=domains, tol=SUM_TOLERANCE)
         for m, a in zip(marginals, agents)
     ]
-
-
-# ---------------------------------------------------------------------------
-# Writing
-# ---------------------------------------------------------------------------
-
-#: The letters put before a label that does not begin with a letter, by declaration.
-_PREFIXES = {"agents": "agent", "states": "s", "actions": "a", "observations": "o"}
-
-
-def strict_names(labels, prefix: str) -> list:
-    """Names in MADP's grammar (a letter, then letters, digits, ``_`` or ``-``) for ``labels``.
-
-    Other characters become ``_``; ``prefix`` goes before a name that does
-    not begin with a letter or is a reserved word; a name met before gets its
-    position appended, so the names are unique.  The map is deterministic:
-    the reader recomputes it to recognise names it can restore.
-
-    Examples
-    --------
-    >>> strict_names(["0_0", "with space", "uniform", "ok", "é", "*"], "s")
-    ['s0_0', 'with_space', 'suniform', 'ok', 's_', 's__5']
-    """
-    out = []
-    for label in labels:
-        name = re.sub(r"[^A-Za-z0-9_\-]", "_", str(label))
-        if not name[:1].isalpha() or name in _RESERVED:
-            name = prefix + name
-        out.append(name)
-    taken, result = set(out), []
-    used: set = set()
-    for k, name in enumerate(out):
-        if name in used:
-            name = f"{name}_{k}"
-            while name in used or name in taken:
-                name += "_"
-        used.add(name)
-        result.append(name)
-    return result
-
-
-def _names_field(labels, what, count_ok=True) -> list:
-    """A declaration's lines: the count when the labels are the default ``0..k-1``,
-    else MADP names, preceded by a comment with the labels where the names differ
-    from them (see the module notes)."""
-    labels = [str(label) for label in labels]
-    if count_ok and labels == [str(i) for i in range(len(labels))]:
-        return [str(len(labels))]
-    names = strict_names(labels, _PREFIXES[what])
-    if names == labels:
-        return [" ".join(names)]
-    return [f"{LABELS_COMMENT} {json.dumps(labels)}", " ".join(names)]
-
-
-def _state_labels(model) -> list:
-    """Labels of the joint state: the variable's own for a flat model, labels
-    joined with '_' (or numbered, should joining be ambiguous) otherwise."""
-    if len(model.states) == 1:
-        return list(model.states[0].labels)
-    joined = ["_".join(parts) for parts in itertools.product(*[v.labels for v in model.states])]
-    if len(set(joined)) == len(joined):
-        return joined
-    return [str(i) for i in range(len(joined))]
-
-
-def _rows_text(prefixes, table, sparse_prefix):
-    """Lines for a table of distributions ``table[row, col]``: a dense row
-    under ``prefix :`` or one ``prefix : col : p`` line per nonzero entry,
-    whichever is shorter (a rough guess by the number of nonzeros)."""
-    out = []
-    width = table.shape[1]
-    # -0.0 is kept: skipping it would read back as +0.0.
-    keep = (table != 0) | np.signbit(table)
-    counts = keep.sum(axis=1)
-    values = table.tolist()
-    for r, prefix in enumerate(prefixes):
-        row = values[r]
-        if counts[r] * 4 > width:
-            out.append(f"{prefix} :\n" + " ".join(map(repr, row)))
-        else:
-            for c in np.flatnonzero(keep[r]).tolist():
-                out.append(f"{prefix} : {sparse_prefix[c]} : {row[c]!r}")
-    return out
-
-
-def _reward_table(model) -> np.ndarray:
-    """``R (S, JA)``: the sum of the reward factors broadcast over the state and
-    action variables in model order.  Same terms as
-    :func:`~decpomdp.models.flat.joint_tables`, but the sum starts from the
-    first factor rather than from 0, which would turn -0.0 into 0.0."""
-    order = [v.name for v in model.states] + [a.action.name for a in model.agents]
-    sizes = [v.size for v in model.states] + [a.action.size for a in model.agents]
-    total = np.zeros(sizes)
-    for k, f in enumerate(model.rewards):
-        present = [name for name in order if name in f.inds]
-        table = f.transpose(present).reshape([n if name in f.inds else 1 for name, n in zip(order, sizes)])
-        total = np.broadcast_to(table, sizes).astype(float) if k == 0 else total + table
-    return total.reshape(model.n_states, -1)
-
-
-def save_dpomdp(model, path, memory_limit=None) -> None:
-    """Write ``model`` as a MADP ``.dpomdp`` file (gzip-compressed when ``path``
-    ends in ``.gz``).
-
-    Factored models are flattened (:func:`decpomdp.models.flat.joint_tables`);
-    numbers are written with ``repr`` so that :func:`load_dpomdp` reads back
-    bitwise identical b0, T, O and R, the discount and all labels.  Names
-    follow MADP's grammar, so MADP's own parser accepts the file; labels that
-    are not such names are kept in comments (see the module notes).
-
-    Parameters
-    ----------
-    model : DecPOMDP
-    path : str or Path
-    memory_limit : int or str, optional
-        The flat tables and their text must fit this limit (see
-        :func:`decpomdp.files.check_memory`); a :class:`~decpomdp.files.ResourceError`
-        is raised before anything is built otherwise.
-
-    Examples
-    --------
-    >>> import os, tempfile
-    >>> import numpy as np
-    >>> import decpomdp as dp
-    >>> path = os.path.join(tempfile.mkdtemp(), "tiger.dpomdp")
-    >>> save_dpomdp(dp.models.dectiger(), path)
-    >>> back = load_dpomdp(path)
-    >>> all(np.array_equal(x, y) for x, y in zip(joint_tables(back), joint_tables(dp.models.dectiger())))
-    True
-    """
-    path = Path(path)
-    S = model.n_states
-    JA = math.prod(a.action.size for a in model.agents)
-    JO = math.prod(a.observation.size for a in model.agents)
-    entries = S * JA * S + JA * S * JO
-    # The flat tables, their copies and their text (about 25 characters a number, twice while joined).
-    check_memory(100 * entries, f"writing {model.name} as a .dpomdp file: the joint tables ({S} states, {JA} joint "
-                                f"actions, {JO} joint observations: {entries:.3g} entries of T and O, as numbers and "
-                                f"text)", "a factored model this large cannot be written as a flat .dpomdp file; keep "
-                                          "it in Python, or write a smaller instance", limit=memory_limit)
-    b0, T, O, _ = (np.asarray(x, dtype=float) for x in joint_tables(model))
-    R = _reward_table(model)
-    asizes = [a.action.size for a in model.agents]
-    osizes = [a.observation.size for a in model.agents]
-    ja_text = [" ".join(map(str, idx)) for idx in itertools.product(*[range(n) for n in asizes])]
-    jo_text = [" ".join(map(str, idx)) for idx in itertools.product(*[range(n) for n in osizes])]
-    states = [str(i) for i in range(S)]
-    names = [a.name for a in model.agents]
-    def declaration(key, labels, count_ok=True):
-        *comment, field = _names_field(labels, key, count_ok)
-        return [*comment, f"{key}: {field}"]
-
-    def rows(labels_per_agent, key):
-        return [line for labels in labels_per_agent for line in _names_field(labels, key)]
-
-    lines = [
-        f"# {model.name.splitlines()[0] if model.name else ''}: written by decpomdp (MADP .dpomdp format, numbers "
-        "in full precision)",
-        *(["agents: " + str(len(names))] if names == [str(i + 1) for i in range(len(names))]
-          else declaration("agents", names, count_ok=False)),
-        f"discount: {float(model.discount)!r}",
-        "values: reward",
-        *declaration("states", _state_labels(model)),
-        "start:",
-        " ".join(map(repr, b0.tolist())),
-        "actions:",
-        *rows([a.action.labels for a in model.agents], "actions"),
-        "observations:",
-        *rows([a.observation.labels for a in model.agents], "observations"),
-    ]
-    # T rows are (ja, s) over s'; O rows (ja, s') over jo.
-    T_rows = T.transpose(1, 0, 2).reshape(JA * S, S)
-    lines += _rows_text([f"T: {ja_text[j]} : {s}" for j in range(JA) for s in range(S)], T_rows, states)
-    lines += _rows_text([f"O: {ja_text[j]} : {s}" for j in range(JA) for s in range(S)], O.reshape(JA * S, JO),
-                        jo_text)
-    values = R.tolist()
-    keep = (R != 0) | np.signbit(R)
-    for s, j in zip(*np.nonzero(keep)):
-        lines.append(f"R: {ja_text[j]} : {s} : * : * : {values[s][j]!r}")
-    text = "\n".join(lines) + "\n"
-    if path.name.lower().endswith(".gz"):
-        with gzip.open(path, "wt", encoding="utf-8") as handle:
-            handle.write(text)
-    else:
-        path.write_text(text, encoding="utf-8")
