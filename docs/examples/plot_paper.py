@@ -7,7 +7,7 @@ discount 0.9, best and mean value over random restarts, for several
 controller sizes.  Here on the built-in broadcast channel, recycling robots,
 meeting on a 2 x 2 grid and Dec-Tiger, with 3 restarts of at most 150
 iterations each (the paper: 10 restarts to convergence; the full experiment
-is ``python benchmarks/paper.py``, and ``decpomdp bench paper``).
+is ``python benchmarks/paper.py`` in a checkout of the repository).
 """
 
 import time
