@@ -31,7 +31,7 @@ from scipy.linalg import lu_factor, lu_solve  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
 from decpomdp.dbn import Contraction, Slot, SymbolMap  # noqa: E402
-from decpomdp.inference.network import compile_network  # noqa: E402
+from decpomdp.inference.policy_network import compile_network  # noqa: E402
 
 
 def per_call(fn, repeats: int) -> float:

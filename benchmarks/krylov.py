@@ -36,7 +36,7 @@ import scipy.sparse.linalg as spla  # noqa: E402
 import decpomdp as dp  # noqa: E402
 from decpomdp.em import run_em  # noqa: E402
 from decpomdp.inference import reward_scale  # noqa: E402
-from decpomdp.inference.sparse import CoarseStates, IncompleteLU  # noqa: E402
+from decpomdp.inference.block_chain import CoarseStates, IncompleteLU  # noqa: E402
 
 PROBLEMS = Path(__file__).resolve().parent.parent.parent / "shared" / "problems"
 

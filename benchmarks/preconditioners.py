@@ -1,7 +1,7 @@
 """Krylov steps per message on the sparse engine, by preconditioner, along an EM run.
 
 The measurements behind the sparse engine's solver choices
-(:mod:`decpomdp.inference.sparse`, :data:`decpomdp.inference.engines.sparse.ANCHOR_EVERY`
+(:mod:`decpomdp.inference.block_chain`, :data:`decpomdp.inference.engines.sparse.ANCHOR_EVERY`
 and ``MESSAGE_TOL``):
 for the policies entering iterations ``--at`` of an EM run from a random
 start (seed 0), the operator products the Krylov solve of
@@ -45,7 +45,7 @@ import decpomdp as dp  # noqa: E402
 from decpomdp.em import run_em  # noqa: E402
 from decpomdp.inference import reward_scale  # noqa: E402
 from decpomdp.inference.linear import MESSAGE_TOL, DiscountedSystem  # noqa: E402
-from decpomdp.inference.sparse import CoarseStates, IncompleteLU  # noqa: E402
+from decpomdp.inference.block_chain import CoarseStates, IncompleteLU  # noqa: E402
 
 PROBLEMS = Path(__file__).resolve().parent.parent.parent / "shared" / "problems"
 

@@ -27,7 +27,7 @@ from decpomdp.em.paper import paper_em_iteration
 from decpomdp.inference import DENSE_LIMIT, reference_local_e_step, reference_value, reward_scale
 from decpomdp.inference.engines.general import SeriesEngine
 from decpomdp.inference.messages import linear_messages
-from decpomdp.inference.network import compile_network
+from decpomdp.inference.policy_network import compile_network
 from decpomdp.models.flat import from_joint_tables, make_agents
 from decpomdp.models.sensors import sensor_network
 from builders import assert_counts_close, factored_node_controller

@@ -225,7 +225,7 @@ PLAN_SCRIPT = """
 import json
 import decpomdp as dp
 from decpomdp.dbn import Slot, contraction
-from decpomdp.inference.network import compile_network
+from decpomdp.inference.policy_network import compile_network
 m = dp.models.dectiger(4)
 net = compile_network(m, dp.random_policy(m, nodes=2, seed=0))
 operands = ([Slot(net.state_inds, net.shape, "alpha")] + list(m.transitions) + list(m.observations)

@@ -8,7 +8,7 @@ from decpomdp.em import run_em
 from decpomdp.inference import reward_scale, sparse
 from decpomdp.inference.engines.sparse import MESSAGE_TOL
 from decpomdp.inference.linear import DiscountedSystem
-from decpomdp.inference.sparse import CoarseStates, IncompleteLU
+from decpomdp.inference.block_chain import CoarseStates, IncompleteLU
 from builders import assert_counts_close
 
 FILES = ["dectiger", "broadcastChannel", "recycling", "GridSmall", "boxPushingUAI07", "Mars", "fireFighting_2_3_3"]

@@ -24,10 +24,11 @@ from decpomdp.dbn.contraction import Contraction, Gradient, Slot, leave_one_out
 from decpomdp.em import e_step, em_iteration, m_step, normalize_counts, pool
 from decpomdp.em.paper import paper_em_iteration
 from decpomdp.inference import linear, reward_scale
-from decpomdp.inference.counts import CountPlans, ReferenceCounts
+from decpomdp.inference.counts import CountPlans
 from decpomdp.inference.locality import components
 from decpomdp.inference.messages import linear_messages, series_messages
-from decpomdp.inference.network import compile_network
+from decpomdp.inference.policy_network import compile_network
+from decpomdp.inference.reference import ReferenceCounts
 from decpomdp.models import cache
 from builders import assert_counts_close, factored_node_controller
 

@@ -14,15 +14,14 @@ are the two-agent Moore special case.
 
 :class:`CountPlans` takes all derivatives of one term from one
 :class:`~decpomdp.dbn.Gradient` (a forward and a backward sweep over one
-planned tree, sharing every intermediate); :class:`ReferenceCounts` is the
-slow reference, one leave-one-out contraction per factor and term.
+planned tree, sharing every intermediate); the slow reference, one
+leave-one-out contraction per factor and term, is
+:class:`decpomdp.inference.reference.ReferenceCounts`.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
-from ..dbn import Contraction, Factor, Gradient, Slot
+from ..dbn import Gradient, Slot
 from .scale import reward_ranges
 
 
@@ -47,7 +46,7 @@ class CountPlans:
     Examples
     --------
     >>> import decpomdp as dp
-    >>> from decpomdp.inference.network import compile_network
+    >>> from decpomdp.inference.policy_network import compile_network
     >>> from decpomdp.inference.messages import linear_messages
     >>> from decpomdp.inference.scale import reward_scale
     >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0); net = compile_network(m, pol)
@@ -97,56 +96,4 @@ class CountPlans:
         if self.prior is not None:
             _, grads = self.prior(*priors, msg.beta)
             prior_counts = [t * g for t, g in zip(priors, grads)]
-        return prior_counts, step_counts
-
-
-def _leave_out(operands, output, shape):
-    """A contraction whose output may include indices no operand has (the
-    derivative is then constant along them): those get a vector of ones."""
-    present = {i for op in operands for i in op.inds}
-    ones = [Factor(np.ones(n), [i]) for i, n in zip(output, shape) if i not in present]
-    return Contraction(list(operands) + ones, output, engine="opt_einsum")
-
-
-class ReferenceCounts:
-    """:class:`CountPlans` by one opt_einsum contraction per factor and term,
-    each with the factor left out: the slow reference of the tests."""
-
-    def __init__(self, network):
-        self.network = network
-        model = network.model
-        model_step, alpha, beta_next, beta_now, rewards_hat = _operands(network)
-        slots = network.step_slots
-        self.step_plans = []
-        for j, slot in enumerate(slots):
-            others = [k for k in range(len(slots)) if k != j]
-            transition = _leave_out([alpha] + model_step + [slots[k] for k in others] + [beta_next],
-                                    slot.inds, slot.shape)
-            reward = None
-            if j in network.current_step:
-                cur = [k for k in network.current_step if k != j]
-                reward = [(_leave_out([alpha, r] + [slots[k] for k in cur], slot.inds, slot.shape), cur)
-                          for r in rewards_hat]
-            self.step_plans.append((others, transition, reward))
-        self.prior_plans = []
-        for j, slot in enumerate(network.prior_slots):
-            others = [k for k in range(len(network.prior_slots)) if k != j]
-            self.prior_plans.append(
-                (others, _leave_out(list(model.initial) + [network.prior_slots[k] for k in others] + [beta_now],
-                                    slot.inds, slot.shape)))
-
-    def __call__(self, priors, tables, msg, scale) -> tuple:
-        gamma = scale.gamma
-        rewards_hat = [(r.data - lo) / scale.span
-                       for r, (lo, _) in zip(self.network.model.rewards, self.network.model.reward_ranges())]
-        step_counts = []
-        for j, (others, transition, reward) in enumerate(self.step_plans):
-            grad = (gamma / (1 - gamma)) * transition(msg.alpha, *[tables[k] for k in others], msg.beta)
-            if reward is not None:
-                for (plan, cur), r in zip(reward, rewards_hat):
-                    grad = grad + plan(msg.alpha, r, *[tables[k] for k in cur])
-            step_counts.append(tables[j] * grad)
-        prior_counts = []
-        for j, (others, plan) in enumerate(self.prior_plans):
-            prior_counts.append(priors[j] * plan(*[priors[k] for k in others], msg.beta))
         return prior_counts, step_counts

@@ -90,13 +90,13 @@ def fsc_slots(network, agent: int) -> tuple:
 
 
 class NetworkGains:
-    """:class:`NodeGains` of one agent on a :class:`~decpomdp.inference.network.PolicyNetwork` (planned once).
+    """:class:`NodeGains` of one agent on a :class:`~decpomdp.inference.policy_network.PolicyNetwork` (planned once).
 
     Examples
     --------
     >>> import decpomdp as dp
     >>> from decpomdp.inference.messages import linear_messages
-    >>> from decpomdp.inference.network import compile_network
+    >>> from decpomdp.inference.policy_network import compile_network
     >>> from decpomdp.inference.scale import reward_scale
     >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0); net = compile_network(m, pol)
     >>> priors, tables, scale = net.prior_tables(pol), net.step_tables(pol), reward_scale(m)

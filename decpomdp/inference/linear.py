@@ -304,7 +304,7 @@ class DenseSystem(DiscountedSystem):
     Examples
     --------
     >>> import numpy as np, decpomdp as dp
-    >>> from decpomdp.inference.network import compile_network
+    >>> from decpomdp.inference.policy_network import compile_network
     >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0); net = compile_network(m, pol)
     >>> tables = net.step_tables(pol)
     >>> V = DenseSystem(net, tables, 0.9).values(net.reward_table(tables))

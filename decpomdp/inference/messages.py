@@ -64,7 +64,7 @@ def linear_messages(network, priors, tables, scale: RewardScale) -> Messages:
     Examples
     --------
     >>> import decpomdp as dp
-    >>> from decpomdp.inference.network import compile_network
+    >>> from decpomdp.inference.policy_network import compile_network
     >>> from decpomdp.inference.scale import reward_scale
     >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0); net = compile_network(m, pol)
     >>> msg = linear_messages(net, net.prior_tables(pol), net.step_tables(pol), reward_scale(m))
@@ -91,7 +91,7 @@ def series_messages(network, priors, tables, scale: RewardScale, tol: float = 1e
     Examples
     --------
     >>> import decpomdp as dp
-    >>> from decpomdp.inference.network import compile_network
+    >>> from decpomdp.inference.policy_network import compile_network
     >>> from decpomdp.inference.scale import reward_scale
     >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0); net = compile_network(m, pol)
     >>> msg = series_messages(net, net.prior_tables(pol), net.step_tables(pol), reward_scale(m))

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 from ..files import ResourceError
 from ..models.cache import per_model
-from .engines import ENGINES, DecomposedEngine, EngineError, FactoredEngine, joint_sizes
+from .engines import ENGINES, DecomposedEngine, EngineError, FactoredEngine, interface_sizes
 from .factored import check_clusters
 from .locality import components
 from .scale import discount_of
@@ -166,7 +166,7 @@ def _build(name, model, policy, group_choice, clusters=None):
 @per_model(key=lambda policy, method, clusters=None: (policy.structure, method, clusters))
 def _plan(model, policy, method, clusters=None) -> Plan:
     policy.bind(model)  # a policy that does not fit the model fails here, with a PolicyError
-    states, nodes = joint_sizes(model, policy)
+    states, nodes = interface_sizes(model, policy)
     if method in ("auto", "local"):
         passed = []
         for name in AUTO_ORDER:

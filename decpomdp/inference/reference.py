@@ -1,8 +1,9 @@
-"""Slow, obviously-correct references: everything flattened by enumeration.
+"""Slow, obviously-correct references: the oracles the fast, planned paths are tested against.
 
-These functions enumerate every joint assignment with ``itertools.product`` and
-multiply factor entries one by one.  They exist to check the fast, planned
-paths in tests; use them on small models only.
+The flattening functions enumerate every joint assignment with
+``itertools.product`` and multiply factor entries one by one;
+:class:`ReferenceCounts` takes each expected count by its own contraction
+with the table left out.  Use them on small models only.
 """
 
 from __future__ import annotations
@@ -11,10 +12,11 @@ import itertools
 
 import numpy as np
 
-from .counts import CountPlans, ReferenceCounts
+from ..dbn import Contraction, Factor
+from .counts import CountPlans, _operands
 from .locality import components, whole_model_components
 from .messages import linear_messages
-from .network import compile_network
+from .policy_network import compile_network
 from .scale import reward_ranges, reward_scale
 
 
@@ -188,3 +190,55 @@ def _group_counts(model, policy, jobs, discount, method) -> tuple:
             if keep is None or i in keep:
                 counts[i][name] = counts[i][name] + c if name in counts[i] else c
     return counts, likelihood
+
+
+def _leave_out(operands, output, shape):
+    """A contraction whose output may include indices no operand has (the
+    derivative is then constant along them): those get a vector of ones."""
+    present = {i for op in operands for i in op.inds}
+    ones = [Factor(np.ones(n), [i]) for i, n in zip(output, shape) if i not in present]
+    return Contraction(list(operands) + ones, output, engine="opt_einsum")
+
+
+class ReferenceCounts:
+    """:class:`CountPlans` by one opt_einsum contraction per factor and term,
+    each with the factor left out: the slow reference of the tests."""
+
+    def __init__(self, network):
+        self.network = network
+        model = network.model
+        model_step, alpha, beta_next, beta_now, rewards_hat = _operands(network)
+        slots = network.step_slots
+        self.step_plans = []
+        for j, slot in enumerate(slots):
+            others = [k for k in range(len(slots)) if k != j]
+            transition = _leave_out([alpha] + model_step + [slots[k] for k in others] + [beta_next],
+                                    slot.inds, slot.shape)
+            reward = None
+            if j in network.current_step:
+                cur = [k for k in network.current_step if k != j]
+                reward = [(_leave_out([alpha, r] + [slots[k] for k in cur], slot.inds, slot.shape), cur)
+                          for r in rewards_hat]
+            self.step_plans.append((others, transition, reward))
+        self.prior_plans = []
+        for j, slot in enumerate(network.prior_slots):
+            others = [k for k in range(len(network.prior_slots)) if k != j]
+            self.prior_plans.append(
+                (others, _leave_out(list(model.initial) + [network.prior_slots[k] for k in others] + [beta_now],
+                                    slot.inds, slot.shape)))
+
+    def __call__(self, priors, tables, msg, scale) -> tuple:
+        gamma = scale.gamma
+        rewards_hat = [(r.data - lo) / scale.span
+                       for r, (lo, _) in zip(self.network.model.rewards, self.network.model.reward_ranges())]
+        step_counts = []
+        for j, (others, transition, reward) in enumerate(self.step_plans):
+            grad = (gamma / (1 - gamma)) * transition(msg.alpha, *[tables[k] for k in others], msg.beta)
+            if reward is not None:
+                for (plan, cur), r in zip(reward, rewards_hat):
+                    grad = grad + plan(msg.alpha, r, *[tables[k] for k in cur])
+            step_counts.append(tables[j] * grad)
+        prior_counts = []
+        for j, (others, plan) in enumerate(self.prior_plans):
+            prior_counts.append(priors[j] * plan(*[priors[k] for k in others], msg.beta))
+        return prior_counts, step_counts

@@ -8,7 +8,7 @@ models too large to enumerate.
 :func:`decpomdp.inference.plan` chooses among them.
 """
 
-from .base import ENGINES, Assessment, Engine, EngineError, EStep, joint_sizes, register
+from .base import ENGINES, Assessment, Engine, EngineError, EStep, interface_sizes, register
 from .decomposed import DecomposedEngine
 from .factored import EXACT_LIMIT, FactoredEngine
 from .general import DENSE_LIMIT, DenseEngine, SeriesEngine
@@ -28,6 +28,6 @@ __all__ = [
     "MooreView",
     "SeriesEngine",
     "SparseEngine",
-    "joint_sizes",
+    "interface_sizes",
     "register",
 ]

@@ -129,14 +129,14 @@ def register(cls):
     return cls
 
 
-def joint_sizes(model, policy) -> tuple:
+def interface_sizes(model, policy) -> tuple:
     """``(joint states, joint controller nodes)`` as Python ints (no overflow).
 
     Examples
     --------
     >>> import decpomdp as dp
     >>> m = dp.models.dectiger()
-    >>> joint_sizes(m, dp.random_policy(m, nodes=[2, 3], seed=0))
+    >>> interface_sizes(m, dp.random_policy(m, nodes=[2, 3], seed=0))
     (2, 6)
     """
     states = 1

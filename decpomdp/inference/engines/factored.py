@@ -18,7 +18,7 @@ from ...files import check_memory
 from ...models.cache import per_model
 from ..factored import FORWARD_TOL, FactoredNetwork, check_clusters, default_clusters
 from ..scale import reward_scale
-from .base import Assessment, Engine, EStep, agent_counts, joint_sizes, register
+from .base import Assessment, Engine, EStep, agent_counts, interface_sizes, register
 
 #: The exact engines' bound: from this many interface entries (joint states x
 #: joint nodes: 512 KiB per message, and the exact engines hold tens of
@@ -103,7 +103,7 @@ class FactoredEngine(Engine):
 
     @classmethod
     def assess(cls, model, policy) -> Assessment:
-        states, nodes = joint_sizes(model, policy)
+        states, nodes = interface_sizes(model, policy)
         size = states * nodes
         n = len(default_clusters(model, policy))
         if n < 2:

@@ -16,8 +16,8 @@ from ..counts import CountPlans
 from ..gains import NetworkGains
 from ..linear import VALUE_TOL, DenseSystem, DiscountedSystem
 from ..messages import linear_messages, series_messages
-from ..network import compile_network
-from .base import Assessment, Engine, EStep, agent_counts, joint_sizes, register
+from ..policy_network import compile_network
+from .base import Assessment, Engine, EStep, agent_counts, interface_sizes, register
 
 #: Interfaces up to this many (state, joint node) entries are solved as dense
 #: systems by the automatic choice; larger ones propagate messages.
@@ -66,7 +66,7 @@ class DenseEngine(Engine):
 
     @classmethod
     def assess(cls, model, policy) -> Assessment:
-        states, nodes = joint_sizes(model, policy)
+        states, nodes = interface_sizes(model, policy)
         size = states * nodes
         if size > DENSE_MAX:
             return Assessment(False, False, f"{size:,} interface entries > {DENSE_MAX:,}: a dense matrix of "
@@ -139,7 +139,7 @@ class SeriesEngine(DenseEngine):
 
     @classmethod
     def assess(cls, model, policy) -> Assessment:
-        states, nodes = joint_sizes(model, policy)
+        states, nodes = interface_sizes(model, policy)
         return Assessment(True, True, f"{states * nodes:,} interface entries: propagation, no matrix")
 
     def _working_entries(self) -> int:

@@ -1,4 +1,4 @@
-"""The reachability-sparse engine for flat models (:mod:`decpomdp.inference.sparse`).
+"""The reachability-sparse engine for flat models (:mod:`decpomdp.inference.block_chain`).
 
 Each agent's controller is seen as a Moore controller over its joint node
 (:class:`MooreView`): the product of its action tables is ``pi(a | n)``, of
@@ -32,13 +32,12 @@ import numpy as np
 
 from ...controllers import ACTION, OBSERVATION
 from ...dbn import Contraction, Factor, Slot, next_name
-from ..linear import MESSAGE_TOL, VALUE_TOL, DiscountedSystem
 from ...files import check_memory, decode_floats, encode_floats, format_bytes, memory_limit
+from ..block_chain import (DENSE_KERNEL_FILL, KERNEL_BYTES_PER_ENTRY, MAX_JOINT_ENTRIES, CoarseStates, IncompleteLU,
+                           joint_model_sizes, kernel_stats, sparse_network)
 from ..gains import GainsError, NodeGains
-from ..sparse import (DENSE_KERNEL_FILL, KERNEL_BYTES_PER_ENTRY, MAX_JOINT_ENTRIES, CoarseStates, IncompleteLU,
-                      kernel_stats, sparse_network)
-from ..sparse import joint_sizes as flat_sizes
-from .base import Assessment, Engine, EStep, joint_sizes, register
+from ..linear import MESSAGE_TOL, VALUE_TOL, DiscountedSystem
+from .base import Assessment, Engine, EStep, interface_sizes, register
 
 #: The automatic choice takes the sparse engine when the kernel's nonzero
 #: fraction is at most this ...
@@ -262,7 +261,7 @@ class SparseEngine(Engine):
 
     @classmethod
     def assess(cls, model, policy) -> Assessment:
-        S, JA, JO = flat_sizes(model)
+        S, JA, JO = joint_model_sizes(model)
         if S * JA * S > MAX_JOINT_ENTRIES or JA * S * JO > MAX_JOINT_ENTRIES:
             return Assessment(False, False, f"joint tables of {max(S * JA * S, JA * S * JO):,} entries "
                                             f"> {MAX_JOINT_ENTRIES:,.0f}")
@@ -272,7 +271,7 @@ class SparseEngine(Engine):
                 return Assessment(False, False, f"agent {model.agents[i].name}'s controller is not a Moore "
                                                 f"controller: {reason}")
         stats = kernel_stats(model)
-        states, nodes = joint_sizes(model, policy)
+        states, nodes = interface_sizes(model, policy)
         size = states * nodes
         # The kernel (and at most DENSE_KERNEL_FILL times its entries as a dense
         # table), the block chain's blocks three times (the reused buffer, the

@@ -155,7 +155,7 @@ def kernel(model) -> SparseKernel:
     return SparseKernel(model)
 
 
-def joint_sizes(model) -> tuple:
+def joint_model_sizes(model) -> tuple:
     """``(S, JA, JO)``: joint states, actions and observations, as Python ints."""
     S = math.prod(v.size for v in model.states)
     JA = math.prod(a.action.size for a in model.agents)
