@@ -32,7 +32,7 @@ from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot, DBN_SIZE
 from .em import ACCELERATORS
 from .files import check_writable
 from .inference import METHODS, evaluate, plan, simulate
-from .inference.factored import parse_clusters
+from .inference.clusters import parse_clusters
 from .models import registry as models
 from .planners import PlannerError
 from .plot import plot_result

@@ -23,8 +23,8 @@ import decpomdp as dp
 from decpomdp.cli import main
 from decpomdp.em import m_step
 from decpomdp.inference import reward_scale
+from decpomdp.inference.clusters import ClusterError, check_clusters, default_clusters, parse_clusters
 from decpomdp.inference.engines.factored import EXACT_LIMIT, FactoredEngine, forward_steps
-from decpomdp.inference.factored import ClusterError, check_clusters, default_clusters, parse_clusters
 from builders import assert_counts_close
 
 GAMMA = 0.9

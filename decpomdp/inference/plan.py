@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from ..files import ResourceError
 from ..models.cache import per_model
 from .engines import ENGINES, DecomposedEngine, EngineError, FactoredEngine, interface_sizes
-from .factored import check_clusters
+from .clusters import check_clusters
 from .locality import components
 from .scale import discount_of
 
@@ -216,7 +216,7 @@ def plan(model, policy, method: str = "auto", clusters=None) -> Plan:
         ``"auto"`` or an engine name from :data:`METHODS`.
     clusters : sequence of sequence of str, "joint" or None
         The factored engine's clusters, where it is chosen
-        (:func:`~decpomdp.inference.factored.check_clusters`); default one per
+        (:func:`~decpomdp.inference.clusters.check_clusters`); default one per
         state variable with the nodes of the agents acting on it.
 
     Raises

@@ -1,4 +1,4 @@
-"""The approximate engine for factored models too large to enumerate (:mod:`decpomdp.inference.factored`).
+"""The approximate engine for factored models too large to enumerate (:mod:`decpomdp.inference.factored_messages`).
 
 Its values and likelihoods are approximations (:attr:`Engine.exact` is
 False): Boyen-Koller forward messages over clusters of state variables and
@@ -16,7 +16,8 @@ import math
 
 from ...files import check_memory
 from ...models.cache import per_model
-from ..factored import FORWARD_TOL, FactoredNetwork, check_clusters, default_clusters
+from ..clusters import check_clusters, default_clusters
+from ..factored_messages import FORWARD_TOL, FactoredNetwork
 from ..scale import reward_scale
 from .base import Assessment, Engine, EStep, agent_counts, interface_sizes, register
 
@@ -29,7 +30,7 @@ EXACT_LIMIT = 2 ** 16
 
 @per_model(key=lambda policy, clusters: (policy.structure, clusters))
 def factored_network(model, policy, clusters) -> FactoredNetwork:
-    """The :class:`~decpomdp.inference.factored.FactoredNetwork` for a structure and clusters (built once)."""
+    """The :class:`~decpomdp.inference.factored_messages.FactoredNetwork` for a structure and clusters (built once)."""
     return FactoredNetwork(model, policy, clusters)
 
 
@@ -57,7 +58,7 @@ class FactoredEngine(Engine):
     model : DecPOMDP
     policy : JointPolicy
     clusters : sequence of sequence of str, "joint" or None
-        See :func:`~decpomdp.inference.factored.check_clusters`; default one
+        See :func:`~decpomdp.inference.clusters.check_clusters`; default one
         cluster per state variable with the nodes of the agents acting on it.
 
     Examples
