@@ -20,6 +20,7 @@ import decpomdp as dp
 from decpomdp.controllers import FSC, JointPolicy
 from decpomdp.dbn import Factor
 from decpomdp.dbn import contraction as plans
+from decpomdp.dbn.contraction import executor
 from decpomdp.dbn.contraction import Contraction, Gradient, Slot, leave_one_out
 from decpomdp.em import e_step, em_iteration, m_step, normalize_counts, pool
 from decpomdp.em.paper import paper_em_iteration
@@ -328,7 +329,7 @@ def test_constants_fold_only_when_cheaper():
         net = compile_network(m, dp.random_policy(m, nodes=2, seed=0))
         operands = list(m.transitions) + list(m.observations) + net.step_slots
         output = net.state_inds + net.next_inds
-        assert plans._fold_constants(operands, output) is not None  # folding is possible in both cases
+        assert executor._fold_constants(operands, output) is not None  # folding is possible in both cases
         return plans.cheapest_tree(operands, output), plans.ContractionTree(operands, output,
                                                                              plans.RepeatableOptimal())
 
