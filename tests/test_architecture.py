@@ -95,7 +95,7 @@ def test_the_graph_sees_known_edges():
     """The walker itself: relative and absolute imports of modules and of names resolve to modules."""
     g = graph()
     assert g.has_edge("decpomdp.em.run", "decpomdp.em.mstep")
-    assert g.has_edge("decpomdp.inference.plan", "decpomdp.inference.locality")
+    assert g.has_edge("decpomdp.inference.plan", "decpomdp.inference.clusters")
     assert g.has_edge("decpomdp.models.flat", "decpomdp.dbn.contraction")
     assert g.has_edge("decpomdp", "decpomdp.em")
 

@@ -55,7 +55,7 @@ def test_one_cluster_of_everything_equals_the_dense_engine(name, nodes, kind):
         a, d = approx.e_step(pol, scale), dense.e_step(pol, scale)
         assert a.likelihood == pytest.approx(d.likelihood, abs=1e-12)
         assert a.value == pytest.approx(d.value, abs=1e-9)
-        assert approx.value(pol, GAMMA) == pytest.approx(dp.evaluate(m, pol), abs=1e-9)
+        assert approx.value(pol, scale) == pytest.approx(dp.evaluate(m, pol), abs=1e-9)
         assert_counts_close(a.counts, d.counts, atol=1e-10)
 
 
@@ -174,7 +174,7 @@ def test_the_plan_picks_the_factored_engine_past_the_exact_bound_and_says_why():
     tiny = dp.models.firefighting(2)
     pol2 = dp.random_policy(tiny, 2, seed=0)
     joint = dp.plan(tiny, pol2, "factored", clusters="joint")
-    assert joint.engine.value(pol2, GAMMA) == pytest.approx(dp.evaluate(tiny, pol2), abs=1e-10)
+    assert joint.engine.value(pol2, reward_scale(tiny, GAMMA)) == pytest.approx(dp.evaluate(tiny, pol2), abs=1e-10)
 
 
 def test_monte_carlo_agrees_with_the_approximate_value_where_the_exact_engines_do_not_fit():

@@ -2,32 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from .engines import ValueFunction
+from .plan import plan, table_plan
+from .scale import reward_scale
 
-import numpy as np
-
-from .engines import DenseEngine, EngineError
-from .plan import plan
-from .scale import discount_of
-
-
-@dataclass(frozen=True)
-class ValueFunction:
-    """``V(X)`` over the interface X = (state variables, controller nodes).
-
-    Attributes
-    ----------
-    table : numpy.ndarray
-        One axis per entry of ``inds``.
-    inds : tuple of str
-        State variable names, then node variable names (``n_<agent>``).
-    value : float
-        ``V(b0) = sum_X P(X_0) V(X)``.
-    """
-
-    table: np.ndarray
-    inds: tuple
-    value: float
+__all__ = ["ValueFunction", "evaluate", "value_function"]
 
 
 def value_function(model, policy, discount=None, method: str = "auto") -> ValueFunction:
@@ -40,8 +19,8 @@ def value_function(model, policy, discount=None, method: str = "auto") -> ValueF
     discount : float, optional
         Overrides the model's discount.
     method : {"auto", "dense", "series"}
-        The engines that work on the whole interface (``"auto"``: ``dense``
-        up to the dense limit, else ``series``).
+        The engines that give a table over the whole interface (``"auto"``:
+        ``dense`` up to the dense limit, else ``series``).
 
     Examples
     --------
@@ -52,17 +31,8 @@ def value_function(model, policy, discount=None, method: str = "auto") -> ValueF
     >>> vf.inds, round(vf.value, 9)
     (('s', 'n_1', 'n_2'), -20.0)
     """
-    gamma = discount_of(model, discount)
-    if method == "auto":
-        method = "dense" if DenseEngine.assess(model, policy).preferred else "series"
-    if method not in ("dense", "series"):
-        raise EngineError(f"value_function needs a table over the whole interface: method 'auto', 'dense' or "
-                          f"'series', not {method!r}")
-    engine = plan(model, policy, method).engine
-    table = engine.value_table(policy, gamma)
-    net = engine.network
-    value = float(np.sum(net.initial_table(net.prior_tables(policy)) * table))
-    return ValueFunction(table, net.state_inds, value)
+    engine = table_plan(model, policy, method).engine
+    return engine.value_function(policy, reward_scale(model, discount))
 
 
 def evaluate(model, policy, discount=None, method: str = "auto", clusters=None) -> float:
@@ -95,5 +65,4 @@ def evaluate(model, policy, discount=None, method: str = "auto", clusters=None) 
     ...
     decpomdp.inference.engines.base.EngineError: unknown method 'typo'; valid: 'auto', 'decomposed', 'factored', 'sparse', 'dense', 'series'
     """
-    gamma = discount_of(model, discount)
-    return plan(model, policy, method, clusters).engine.value(policy, gamma)
+    return plan(model, policy, method, clusters).engine.value(policy, reward_scale(model, discount))

@@ -25,15 +25,19 @@ from dataclasses import dataclass, field
 
 from ..files import ResourceError
 from ..models.cache import per_model
-from .engines import ENGINES, DecomposedEngine, EngineError, FactoredEngine, interface_sizes
 from .clusters import check_clusters
-from .locality import components
-from .scale import discount_of
+from .engines import ENGINES, EngineError, PlanFacts, interface_sizes
+from .scale import reward_scale
 
 #: The automatic choice's order.
 AUTO_ORDER = ("decomposed", "factored", "sparse", "dense", "series")
 #: Valid ``method`` names.
 METHODS = ("auto",) + AUTO_ORDER
+#: The automatic choice's order for a reward group's sub-model: a group is not decomposed again.
+GROUP_ORDER = tuple(name for name in AUTO_ORDER if name != "decomposed")
+#: The automatic choice's order for :func:`~decpomdp.value_function`:
+#: the engines that give a value table over the whole interface.
+TABLE_ORDER = tuple(name for name in AUTO_ORDER if ENGINES[name].gives_value_table)
 
 
 def check_method(method: str) -> str:
@@ -52,26 +56,15 @@ def check_method(method: str) -> str:
 
 
 @dataclass(frozen=True)
-class GroupPlan:
-    """One reward group of a decomposed plan: its rewards, agents and state
-    variables (the model's names) and the plan of its sub-model."""
-
-    rewards: tuple
-    agents: tuple
-    states: tuple
-    whole: bool
-    plan: "Plan"
-
-
-@dataclass(frozen=True)
 class Plan:
     """How a (model, policy structure) is computed.
 
     Attributes
     ----------
     engine : Engine
-        Compiled and ready: ``plan.engine.value(policy, gamma)``,
-        ``plan.engine.e_step(policy, scale, state)``.
+        Compiled and ready: ``plan.engine.value(policy, scale)``,
+        ``plan.engine.e_step(policy, scale, state)`` (``scale`` the
+        :class:`~decpomdp.inference.RewardScale`, which carries the discount).
     method : str
         What was asked for (``"auto"`` or an engine name).
     reason : str
@@ -80,7 +73,8 @@ class Plan:
     joint_states, joint_nodes : int
         The whole model's joint states and the policy's joint controller nodes.
     groups : tuple of GroupPlan
-        For the decomposed engine: each reward group and its own plan.
+        For the decomposed engine: each reward group and its own plan
+        (the engine's :meth:`~decpomdp.inference.Engine.group_plans`).
     passed_over : tuple of (str, str)
         Engines the automatic choice tried first, with why each was not taken.
     sizes : dict
@@ -149,38 +143,37 @@ class Plan:
         return "\n".join(self.lines())
 
 
-def _build(name, model, policy, group_choice, clusters=None):
-    cls = ENGINES[name]
-    if cls is FactoredEngine:
-        return cls(model, policy, clusters), ()
-    if cls is DecomposedEngine:
-        groups = components(model, policy)
-        plans = [_plan(c.model, c.policy(policy), group_choice) for c in groups]
-        described = tuple(
-            GroupPlan(tuple(model.rewards[k].name for k in c.rewards), tuple(model.agents[i].name for i in c.agents),
-                      c.states, c.whole, p) for c, p in zip(groups, plans))
-        return cls(model, policy, plans), described
-    return cls(model, policy), ()
+def _build(name, model, policy, clusters):
+    return ENGINES[name].build(model, policy, PlanFacts(clusters, _plan_group))
 
 
-@per_model(key=lambda policy, method, clusters=None: (policy.structure, method, clusters))
-def _plan(model, policy, method, clusters=None) -> Plan:
+def _plan_group(model, policy) -> "Plan":
+    """The plan of a reward group's sub-model: the automatic choice in :data:`GROUP_ORDER`."""
+    return _plan(model, policy, "auto", None, GROUP_ORDER)
+
+
+def _planned(engine, method, reason, model, states, nodes, passed=()) -> "Plan":
+    return Plan(engine, method, reason, model.name, states, nodes, engine.group_plans(), tuple(passed),
+                engine.sizes())
+
+
+@per_model(key=lambda policy, method, clusters=None, order=AUTO_ORDER: (policy.structure, method, clusters, order))
+def _plan(model, policy, method, clusters=None, order=AUTO_ORDER) -> Plan:
+    """The plan of ``method``: an engine name, or ``"auto"`` for the first engine of ``order``
+    that applies, is preferred and can be built."""
     policy.bind(model)  # a policy that does not fit the model fails here, with a PolicyError
     states, nodes = interface_sizes(model, policy)
-    if method in ("auto", "local"):
+    if method == "auto":
         passed = []
-        for name in AUTO_ORDER:
-            if method == "local" and name == "decomposed":
-                continue
+        for name in order:
             verdict = ENGINES[name].assess(model, policy)
             if verdict.applies and verdict.preferred:
                 try:
-                    engine, groups = _build(name, model, policy, "local", clusters)
+                    engine = _build(name, model, policy, clusters)
                 except (ResourceError, EngineError) as exc:  # it would not fit: the next engine
                     passed.append((name, str(exc)))
                     continue
-                return Plan(engine, "auto", verdict.reason, model.name, states, nodes, groups, tuple(passed),
-                            engine.sizes())
+                return _planned(engine, "auto", verdict.reason, model, states, nodes, passed)
             if name != "factored":  # the approximate engine is a candidate only past the exact bound
                 passed.append((name, verdict.reason))
         raise EngineError(f"no engine applies to model {model.name}: " + "; ".join(f"{n}: {w}" for n, w in passed))
@@ -188,10 +181,10 @@ def _plan(model, policy, method, clusters=None) -> Plan:
     if not verdict.applies:
         raise EngineError(f"engine {method!r} does not apply to model {model.name} with this policy: {verdict.reason}")
     try:
-        engine, groups = _build(method, model, policy, "local", clusters)
+        engine = _build(method, model, policy, clusters)
     except ResourceError as exc:
         raise EngineError(f"engine {method!r} does not apply to model {model.name} with this policy: {exc}") from None
-    return Plan(engine, method, verdict.reason, model.name, states, nodes, groups, (), engine.sizes())
+    return _planned(engine, method, verdict.reason, model, states, nodes)
 
 
 def _hashable(clusters):
@@ -239,6 +232,31 @@ def plan(model, policy, method: str = "auto", clusters=None) -> Plan:
     return _plan(model, policy, method, _hashable(clusters))
 
 
+def table_plan(model, policy, method: str = "auto") -> Plan:
+    """The plan of an engine that gives a value table over the whole interface
+    (``"auto"``: the first of :data:`TABLE_ORDER` that applies and is preferred).
+
+    Raises
+    ------
+    EngineError
+        A method that names no such engine.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m = dp.models.dectiger()
+    >>> table_plan(m, dp.random_policy(m, nodes=2, seed=0)).name
+    'dense'
+    """
+    if method != "auto" and method not in TABLE_ORDER:
+        valid = [repr(m) for m in ("auto",) + TABLE_ORDER]
+        raise EngineError(f"value_function needs a table over the whole interface: method "
+                          f"{', '.join(valid[:-1])} or {valid[-1]}, not {method!r}")
+    if method != "auto":
+        return plan(model, policy, method)
+    return _plan(model, policy, "auto", None, TABLE_ORDER)
+
+
 @dataclass(frozen=True)
 class EngineChoice:
     """The engine a caller asked for: ``method`` and the factored engine's ``clusters``.
@@ -271,7 +289,7 @@ class EngineChoice:
 
     def value(self, model, policy, discount=None) -> float:
         """``V(b0)`` of ``policy`` by this choice's engine (exact unless it is the factored one)."""
-        return self.plan(model, policy).engine.value(policy, discount_of(model, discount))
+        return self.plan(model, policy).engine.value(policy, reward_scale(model, discount))
 
     def reported(self) -> "EngineChoice":
         """The choice of the values a solve reports: the automatic engine, with these clusters

@@ -8,7 +8,8 @@ models too large to enumerate.
 :func:`decpomdp.inference.plan` chooses among them.
 """
 
-from .base import ENGINES, Assessment, Engine, EngineError, EStep, interface_sizes, register
+from .base import (ENGINES, Assessment, Engine, EngineError, EStep, GroupPlan, PlanFacts, ValueFunction, interface_sizes,
+                   register)
 from .decomposed import DecomposedEngine
 from .factored import EXACT_LIMIT, FactoredEngine
 from .general import DENSE_LIMIT, DenseEngine, SeriesEngine
@@ -25,9 +26,12 @@ __all__ = [
     "Engine",
     "EngineError",
     "FactoredEngine",
+    "GroupPlan",
     "MooreView",
+    "PlanFacts",
     "SeriesEngine",
     "SparseEngine",
+    "ValueFunction",
     "interface_sizes",
     "register",
 ]

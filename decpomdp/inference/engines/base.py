@@ -1,11 +1,15 @@
 """The engine interface: how a (model, policy structure) is evaluated and its E-step computed.
 
 An engine is compiled for one model and one policy structure (node sizes
-and table shapes) and then runs for any policy of that structure:
+and table shapes) and then runs for any policy of that structure.  Every
+call takes the policy and the :class:`~decpomdp.inference.RewardScale`
+(which carries the discount):
 
-* :meth:`Engine.value` -- the exact value ``V(b0)``;
+* :meth:`Engine.value` -- the value ``V(b0)``;
 * :meth:`Engine.e_step` -- the likelihood and every controller table's
-  expected counts (per agent; ties are pooled by the M-step).
+  expected counts (per agent; ties are pooled by the M-step);
+* :meth:`Engine.value_function` -- ``V(X)`` over the whole interface, from
+  the engines that hold one (:attr:`Engine.gives_value_table`).
 
 An engine that keeps state between the E-steps of a run (a preconditioner,
 say) returns it in :attr:`EStep.state` and takes it back on the next call;
@@ -13,13 +17,18 @@ the state is opaque to the callers, who only carry it along, write its
 ``to_dict()`` into checkpoints and give that back to :meth:`Engine.restore`.
 
 Which engine computes a (model, policy) is decided in one place,
-:func:`decpomdp.inference.plan`; engines register here by name.
+:func:`decpomdp.inference.plan`, which builds every engine the same way,
+``cls.build(model, policy, facts)`` with the plan's :class:`PlanFacts`
+(the caller's clusters, how to plan a reward group's sub-model);
+engines register here by name.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Callable, ClassVar
+
+import numpy as np
 
 
 class EngineError(ValueError):
@@ -64,6 +73,57 @@ class EStep:
     state: object = None
 
 
+@dataclass(frozen=True)
+class ValueFunction:
+    """``V(X)`` over the interface X = (state variables, controller nodes).
+
+    Attributes
+    ----------
+    table : numpy.ndarray
+        One axis per entry of ``inds``.
+    inds : tuple of str
+        State variable names, then node variable names (``n_<agent>``).
+    value : float
+        ``V(b0) = sum_X P(X_0) V(X)``.
+    """
+
+    table: np.ndarray
+    inds: tuple
+    value: float
+
+
+@dataclass(frozen=True)
+class GroupPlan:
+    """One reward group of a decomposed plan: its rewards, agents and state
+    variables (the model's names), whether its sub-network is the whole
+    model, and the :class:`~decpomdp.Plan` of its sub-model."""
+
+    rewards: tuple
+    agents: tuple
+    states: tuple
+    whole: bool
+    plan: object
+
+
+@dataclass(frozen=True)
+class PlanFacts:
+    """What the plan knows when it builds an engine (:meth:`Engine.build`).
+
+    Attributes
+    ----------
+    clusters : tuple, "joint" or None
+        The caller's clusters for the factored engine (already checked).
+    plan_group : callable or None
+        ``plan_group(sub_model, sub_policy) -> Plan``: the plan of one
+        reward group's sub-model (the automatic choice, without decomposing
+        the group again).  A callable, so that the engines need not import
+        the plan, which imports them.
+    """
+
+    clusters: object = None
+    plan_group: Callable | None = None
+
+
 #: Engines by name, in the order the automatic choice tries them.
 ENGINES: dict = {}
 
@@ -73,7 +133,8 @@ class Engine:
 
     Subclasses set :attr:`name` and :attr:`summary`, implement
     :meth:`assess`, :meth:`value` and :meth:`e_step`, and register with
-    :func:`register`.
+    :func:`register`; one that needs more than the model and the policy to
+    be built overrides :meth:`build`.
     """
 
     name: ClassVar[str] = ""
@@ -81,18 +142,39 @@ class Engine:
     #: Whether :meth:`value` and the E-step's likelihood are exact (to the
     #: linear-solve layer's accuracy) or approximations.
     exact: ClassVar[bool] = True
+    #: Whether :meth:`value_function` gives ``V(X)`` over the whole interface.
+    gives_value_table: ClassVar[bool] = False
 
     def __init__(self, model, policy):
         self.model = model
+
+    @classmethod
+    def build(cls, model, policy, facts):
+        """The engine for ``model`` and ``policy``'s structure, from what the plan knows
+        (``facts``, a ``PlanFacts``); by default ``cls(model, policy)``."""
+        return cls(model, policy)
 
     @classmethod
     def assess(cls, model, policy) -> Assessment:
         """Whether this engine applies to ``model`` with ``policy``'s structure, and why."""
         raise NotImplementedError
 
-    def value(self, policy, gamma: float) -> float:
-        """The exact ``V(b0)`` of ``policy`` at discount ``gamma``."""
+    def value(self, policy, scale) -> float:
+        """``V(b0)`` of ``policy`` at the discount ``scale.gamma``, in the model's reward units
+        (exact unless :attr:`exact` is False)."""
         raise NotImplementedError
+
+    def value_function(self, policy, scale) -> ValueFunction:
+        """``V(X)`` of ``policy`` over the whole interface and ``V(b0)``, at the discount ``scale.gamma``.
+
+        Raises
+        ------
+        EngineError
+            For engines that hold no table over the whole interface
+            (:attr:`gives_value_table` is False).
+        """
+        raise EngineError(f"the {self.name} engine gives no value table over the whole interface "
+                          "(state variables x controller nodes)")
 
     def e_step(self, policy, scale, state=None) -> EStep:
         """Messages and expected counts of ``policy`` under the reward scale ``scale``.
@@ -121,6 +203,11 @@ class Engine:
     def describe(self) -> list:
         """Extra lines for the plan's report (the factored engine's clusters, ...)."""
         return []
+
+    def group_plans(self) -> tuple:
+        """The reward groups this engine runs apart, each a :class:`GroupPlan`
+        (the decomposed engine's; empty for the others)."""
+        return ()
 
 
 def register(cls):

@@ -12,8 +12,8 @@ import numpy as np
 from ...controllers import JointPolicy
 from ..gains import NodeGains
 from ..locality import components
-from ..scale import reward_ranges
-from .base import Assessment, Engine, EStep, register
+from ..scale import reward_ranges, reward_scale
+from .base import Assessment, Engine, EStep, GroupPlan, register
 
 
 class GroupStates:
@@ -39,7 +39,8 @@ class DecomposedEngine(Engine):
     policy : JointPolicy
     group_plans : sequence of Plan
         One per group of :func:`~decpomdp.inference.locality.components`,
-        in that order (the plan chooses them; see :func:`decpomdp.inference.plan`).
+        in that order (:meth:`build` has the plan choose them; see
+        :func:`decpomdp.inference.plan`).
     """
 
     name = "decomposed"
@@ -53,6 +54,12 @@ class DecomposedEngine(Engine):
             raise ValueError(f"{len(self.plans)} group plans for {len(self.groups)} reward groups")
         ranges = reward_ranges(model)
         self.rmins = tuple(sum(ranges[k][0] for k in g.rewards) for g in self.groups)
+
+    @classmethod
+    def build(cls, model, policy, facts):
+        """The engine with each reward group's sub-model planned by ``facts.plan_group``."""
+        plans = [facts.plan_group(c.model, c.policy(policy)) for c in components(model, policy)]
+        return cls(model, policy, plans)
 
     @classmethod
     def assess(cls, model, policy) -> Assessment:
@@ -102,8 +109,18 @@ class DecomposedEngine(Engine):
             total = NodeGains(np.zeros((q, a)), np.zeros((q, a, o, q)), np.zeros(q))
         return total
 
-    def value(self, policy, gamma: float) -> float:
-        return sum(p.engine.value(sub, gamma) for p, sub in zip(self.plans, self._sub_policies(policy)))
+    def value(self, policy, scale) -> float:
+        """The sum of the groups' values, each its sub-model's under the sub-model's own reward
+        scale: a value in reward units does not depend on the rescaling, and a group's
+        approximate value (the factored engine's) is then the one its sub-model has alone."""
+        return sum(p.engine.value(sub, reward_scale(g.model, scale.gamma))
+                   for g, p, sub in zip(self.groups, self.plans, self._sub_policies(policy)))
+
+    def group_plans(self) -> tuple:
+        model = self.model
+        return tuple(GroupPlan(tuple(model.rewards[k].name for k in g.rewards),
+                               tuple(model.agents[i].name for i in g.agents), g.states, g.whole, p)
+                     for g, p in zip(self.groups, self.plans))
 
     def start(self):
         states = [p.engine.start() for p in self.plans]

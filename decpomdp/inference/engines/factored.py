@@ -18,7 +18,6 @@ from ...files import check_memory
 from ...models.cache import per_model
 from ..clusters import check_clusters, default_clusters
 from ..factored_messages import FORWARD_TOL, FactoredNetwork
-from ..scale import reward_scale
 from .base import Assessment, Engine, EStep, agent_counts, interface_sizes, register
 
 #: The exact engines' bound: from this many interface entries (joint states x
@@ -65,14 +64,14 @@ class FactoredEngine(Engine):
     --------
     >>> import decpomdp as dp
     >>> from decpomdp.inference.scale import reward_scale
-    >>> m = dp.models.firefighting(2); pol = dp.random_policy(m, 2, seed=0)
+    >>> m = dp.models.firefighting(2); pol = dp.random_policy(m, 2, seed=0); scale = reward_scale(m)
     >>> exact = FactoredEngine(m, pol, clusters="joint")
-    >>> abs(exact.value(pol, 0.9) - dp.evaluate(m, pol)) < 1e-9
+    >>> abs(exact.value(pol, scale) - dp.evaluate(m, pol)) < 1e-9
     True
     >>> approx = FactoredEngine(m, pol)
     >>> approx.clusters
     (('h1', 'n_1'), ('h2', 'n_2'), ('h3',))
-    >>> abs(approx.value(pol, 0.9) - dp.evaluate(m, pol)) < 0.05 * abs(dp.evaluate(m, pol))
+    >>> abs(approx.value(pol, scale) - dp.evaluate(m, pol)) < 0.05 * abs(dp.evaluate(m, pol))
     True
     """
 
@@ -103,6 +102,11 @@ class FactoredEngine(Engine):
                      "use smaller clusters (--clusters) or fewer controller nodes")
 
     @classmethod
+    def build(cls, model, policy, facts):
+        """The engine over the caller's clusters (``facts.clusters``; None for the defaults)."""
+        return cls(model, policy, facts.clusters)
+
+    @classmethod
     def assess(cls, model, policy) -> Assessment:
         states, nodes = interface_sizes(model, policy)
         size = states * nodes
@@ -120,10 +124,9 @@ class FactoredEngine(Engine):
         counts = agent_counts(self.model, net.prior_owners + net.step_owners, prior + step)
         return EStep(counts, likelihood, scale.value(likelihood), None)
 
-    def value(self, policy, gamma: float) -> float:
-        """The approximate ``V(b0)``: Theorem 1's value of the forward likelihood at ``gamma``."""
-        scale = reward_scale(self.model, gamma)
-        return scale.value(self.network.likelihood(self.network.tables(policy), scale.span, gamma))
+    def value(self, policy, scale) -> float:
+        """The approximate ``V(b0)``: Theorem 1's value of the forward likelihood under ``scale``."""
+        return scale.value(self.network.likelihood(self.network.tables(policy), scale.span, scale.gamma))
 
     def sizes(self) -> dict:
         net = self.network

@@ -17,7 +17,7 @@ from ..gains import NetworkGains
 from ..linear import VALUE_TOL, DenseSystem, DiscountedSystem
 from ..messages import linear_messages, series_messages
 from ..policy_network import compile_network
-from .base import Assessment, Engine, EStep, agent_counts, interface_sizes, register
+from .base import Assessment, Engine, EStep, ValueFunction, agent_counts, interface_sizes, register
 
 #: Interfaces up to this many (state, joint node) entries are solved as dense
 #: systems by the automatic choice; larger ones propagate messages.
@@ -36,14 +36,17 @@ class DenseEngine(Engine):
     >>> import decpomdp as dp
     >>> from decpomdp.inference.scale import reward_scale
     >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0)
-    >>> engine = DenseEngine(m, pol)
-    >>> e = engine.e_step(pol, reward_scale(m))
-    >>> abs(e.value - engine.value(pol, 0.9)) < 1e-9, sorted(e.counts[0])
+    >>> engine, scale = DenseEngine(m, pol), reward_scale(m)
+    >>> e = engine.e_step(pol, scale)
+    >>> abs(e.value - engine.value(pol, scale)) < 1e-9, sorted(e.counts[0])
     (True, ['lam', 'nu', 'pi'])
+    >>> engine.value_function(pol, scale).inds
+    ('s', 'n_1', 'n_2')
     """
 
     name = "dense"
     summary = "the joint chain as a dense matrix, one LU factorisation per policy"
+    gives_value_table = True
 
     def __init__(self, model, policy):
         super().__init__(model, policy)
@@ -106,14 +109,19 @@ class DenseEngine(Engine):
         priors, tables = net.prior_tables(policy), net.step_tables(policy)
         return gains(priors, tables, self._messages(priors, tables, scale), scale)
 
-    def value_table(self, policy, gamma: float) -> np.ndarray:
+    def _value_table(self, policy, gamma: float) -> np.ndarray:
         """``V(X)`` over the interface."""
         tables = self.network.step_tables(policy)
         return DenseSystem(self.network, tables, gamma).values(self.network.reward_table(tables), VALUE_TOL)
 
-    def value(self, policy, gamma: float) -> float:
+    def value_function(self, policy, scale) -> ValueFunction:
         net = self.network
-        return float(np.sum(net.initial_table(net.prior_tables(policy)) * self.value_table(policy, gamma)))
+        table = self._value_table(policy, scale.gamma)
+        value = float(np.sum(net.initial_table(net.prior_tables(policy)) * table))
+        return ValueFunction(table, net.state_inds, value)
+
+    def value(self, policy, scale) -> float:
+        return self.value_function(policy, scale).value
 
     def sizes(self) -> dict:
         return {"interface": self.network.size}
@@ -127,8 +135,9 @@ class SeriesEngine(DenseEngine):
     Examples
     --------
     >>> import decpomdp as dp
-    >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0)
-    >>> abs(SeriesEngine(m, pol).value(pol, 0.9) - DenseEngine(m, pol).value(pol, 0.9)) < 1e-9
+    >>> from decpomdp.inference.scale import reward_scale
+    >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0); scale = reward_scale(m)
+    >>> abs(SeriesEngine(m, pol).value(pol, scale) - DenseEngine(m, pol).value(pol, scale)) < 1e-9
     True
     """
 
@@ -154,7 +163,7 @@ class SeriesEngine(DenseEngine):
     def _messages(self, priors, tables, scale):
         return series_messages(self.network, priors, tables, scale, self.tol)
 
-    def value_table(self, policy, gamma: float) -> np.ndarray:
+    def _value_table(self, policy, gamma: float) -> np.ndarray:
         net = self.network
         tables = net.step_tables(policy)
         def explicit():

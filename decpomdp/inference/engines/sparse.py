@@ -251,8 +251,9 @@ class SparseEngine(Engine):
     --------
     >>> import decpomdp as dp
     >>> from decpomdp.inference.engines.general import DenseEngine
-    >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0)
-    >>> abs(SparseEngine(m, pol).value(pol, 0.9) - DenseEngine(m, pol).value(pol, 0.9)) < 1e-9
+    >>> from decpomdp.inference.scale import reward_scale
+    >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0); scale = reward_scale(m)
+    >>> abs(SparseEngine(m, pol).value(pol, scale) - DenseEngine(m, pol).value(pol, scale)) < 1e-9
     True
     """
 
@@ -450,8 +451,9 @@ class SparseEngine(Engine):
         start = others(B, Nn, lambda j: [Factor.unchecked(moore[j][0], [Nn[j]])], [Nn[i]])
         return NodeGains(reward, future, start)
 
-    def value(self, policy, gamma: float) -> float:
+    def value(self, policy, scale) -> float:
         net = self.network
+        gamma = scale.gamma
         t = net.tables(self.moore_tables(policy))
         P, PT = self._chain(t)
         V = self._system(P, PT, gamma, CoarseStates(P, gamma)).values(net.reward_table(t), VALUE_TOL)
