@@ -225,9 +225,8 @@ class BlockChain:
         """Buffers for :meth:`blocks` and :meth:`matrices` to reuse across iterations.
 
         A fresh megabyte-sized array costs its page faults on every
-        iteration (fire fighting with 3 agents: half the assembly time);
-        reused buffers do not.  What is computed into a workspace is valid
-        until its next use.
+        iteration, a large part of the assembly; reused buffers do not.
+        What is computed into a workspace is valid until its next use.
         """
         out = {"blocks": np.empty((self.n_blocks, self.JN, self.JN))}
         if self.layout != "segments":
@@ -322,17 +321,16 @@ class IncompleteLU:
     few steps, and the factors of a policy some iterations old still do
     nearly as well, so an EM run refactorises only now and then (see
     :class:`decpomdp.inference.engines.sparse.SparseEngine`).
-    ``scipy.sparse.linalg.spilu`` with ``drop_tol=1e-3``, ``fill_factor=5``,
-    the balance of steps against fill measured by
+    ``scipy.sparse.linalg.spilu`` with ``drop_tol=1e-3``, ``fill_factor=5``:
+    the balance of Krylov steps against fill, which
     ``python benchmarks/preconditioners.py [--drop-tol D --fill-factor F]``
-    (Mars rovers: 10 steps per message, 19 with ``1e-2``).  A chain with more
-    than :attr:`DENSE_CHAIN` of its entries stored (fire fighting: 29%) takes
-    ``drop_tol=1e-2``, ``fill_factor=2``: there the finer factors of a
-    random policy hold more entries than the chain itself and cost two
-    matrix products an application, and the coarser ones take one more
-    Krylov step but less time (``python benchmarks/factored.py --exact`` just
-    before and after this rule: fire fighting with 3 agents 5.13 and 4.14 ms
-    per EM iteration).
+    measures (a coarser drop tolerance roughly doubles the steps per message
+    on a sparse chain).  A chain with more than :attr:`DENSE_CHAIN` of its
+    entries stored (fire fighting's) takes ``drop_tol=1e-2``,
+    ``fill_factor=2``: there the finer factors of a random policy hold more
+    entries than the chain itself and cost two matrix products an
+    application, and the coarser ones take one more Krylov step but less
+    time (``python benchmarks/factored.py --exact`` times EM iterations).
     """
 
     DROP_TOL = 1e-3

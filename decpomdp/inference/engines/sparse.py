@@ -43,8 +43,8 @@ from .base import Assessment, Engine, EStep, interface_sizes, register
 #: fraction is at most this ...
 MAX_DENSITY = 0.05
 #: ... or this for a factored state, where the dense engine's contractions of
-#: the factors cost more than a flat model's (fire fighting with 3 agents,
-#: density 0.06: 9.5 against 49 ms per EM iteration, ``python benchmarks/em_speed.py``).
+#: the factors cost more than a flat model's, so the sparse engine pays off
+#: at a denser kernel (``python benchmarks/em_speed.py`` times both engines).
 MAX_DENSITY_FACTORED = 0.25
 #: ... and the interface (states x joint nodes) has at least this many
 #: entries (below it a dense LU is cheaper than the Krylov iterations) ...
@@ -55,10 +55,10 @@ MIN_SIZE_FACTORED = 100
 #: (``python benchmarks/preconditioners.py`` measures the steps against the age) ...
 ANCHOR_EVERY = 25
 #: ... and once the Krylov steps beyond the anchor's first E-step's, summed
-#: over its E-steps, exceed this many: a new incomplete LU costs the time of
-#: some 20 to 40 steps on fire fighting with 3 agents and on Mars rovers, and
-#: 15, 25 and 40 measured within the machine's noise of each other
-#: (``python benchmarks/factored.py --exact`` times the runs).
+#: over its E-steps, exceed this many: about what a new incomplete LU costs
+#: in Krylov steps, so the anchor is renewed once the steps it no longer
+#: saves would have paid for a new one (``python benchmarks/factored.py --exact``
+#: times EM runs).
 STALE_STEPS = 40
 
 
