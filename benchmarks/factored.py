@@ -146,16 +146,16 @@ class Phases:
     """CPU time spent in the sparse engine's phases, by wrapping their functions."""
 
     def __init__(self):
-        from decpomdp.inference import linear, sparse
+        from decpomdp.inference import block_chain, linear
         from decpomdp.inference.engines import sparse as engine
 
         self.seconds, self.calls, self.steps = defaultdict(float), defaultdict(int), []
         self._undo = []
-        self._wrap(sparse.BlockChain, "matrices", "assembly")
+        self._wrap(block_chain.BlockChain, "matrices", "assembly")
         self._wrap(linear.DiscountedSystem, "_solve", "solves", after=lambda system: self.steps.append(
             system.report.steps))
-        self._wrap(sparse.SparseNetwork, "expected_counts", "counts")
-        self._wrap(sparse.IncompleteLU, "__init__", "incomplete LU")
+        self._wrap(block_chain.SparseNetwork, "expected_counts", "counts")
+        self._wrap(block_chain.IncompleteLU, "__init__", "incomplete LU")
         self._wrap(engine.SparseEngine, "e_step", "E-step")
 
     def _wrap(self, owner, name, label, after=None):

@@ -5,7 +5,7 @@ import pytest
 
 import decpomdp as dp
 from decpomdp.em import run_em
-from decpomdp.inference import reward_scale, sparse
+from decpomdp.inference import block_chain, reward_scale
 from decpomdp.inference.engines.sparse import MESSAGE_TOL
 from decpomdp.inference.linear import DiscountedSystem
 from decpomdp.inference.block_chain import CoarseStates, IncompleteLU
@@ -27,7 +27,7 @@ def test_sparse_counts_equal_general_counts(problems, name, nodes):
 
 def test_kernel_entries_reproduce_the_joint_tables(problems):
     m = dp.load(problems / "Mars.dpomdp", discount=0.9)
-    k = sparse.kernel(m)
+    k = block_chain.kernel(m)
     _, T, O, _ = dp.models.joint_tables(m)
     ja = np.ravel_multi_index(tuple(k.actions), k.action_sizes)
     jo = np.ravel_multi_index(tuple(k.observations), k.observation_sizes)
@@ -50,7 +50,7 @@ def _network(problems, name, nodes, seed):
     """``(model, policy, sparse network, joint tables)`` for a benchmark file and a random policy."""
     m = dp.load(problems / f"{name}.dpomdp", discount=0.9)
     policy = dp.random_policy(m, nodes=nodes, seed=seed)
-    net = sparse.sparse_network(m, tuple(c.size for c in policy.controllers))
+    net = block_chain.sparse_network(m, tuple(c.size for c in policy.controllers))
     return m, policy, net, net.tables(_moore(policy))
 
 
@@ -113,7 +113,7 @@ def test_block_chain_with_one_observation_per_pair_equals_the_kernel_steps(spec)
     """The ``segments`` layout without segment sums (one joint observation per reachable pair)."""
     m = dp.models.get(spec)
     policy = dp.random_policy(m, nodes=2, seed=3)
-    net = sparse.sparse_network(m, tuple(c.size for c in policy.controllers))
+    net = block_chain.sparse_network(m, tuple(c.size for c in policy.controllers))
     assert net.chain.layout == "segments" and net.chain._single
     t = net.tables(_moore(policy))
     P, PT = net.chain.matrices(t, net.chain.workspace())
