@@ -6,7 +6,7 @@ import pytest
 import decpomdp as dp
 from decpomdp.dbn import FactorError
 from decpomdp.solver import Settings, SettingsError
-from decpomdp.inference import METHODS
+from decpomdp.inference import METHODS, EngineError, reward_scale
 
 
 # -- engine names ---------------------------------------------------------------------------
@@ -22,6 +22,25 @@ def test_an_unknown_method_is_refused_everywhere_with_the_valid_names():
         dp.solve(m, method="typo")
     with pytest.raises(ValueError, match="method 'auto', 'dense' or 'series', not 'sparse'"):
         dp.value_function(m, p, method="sparse")
+
+
+def test_engines_are_built_and_described_through_their_interface():
+    m = dp.models.random_ndpomdp([(0, 1), (1, 2)], seed=0)
+    p = dp.random_policy(m, nodes=2, seed=0)
+    whole = dp.plan(m, p)
+    assert whole.name == "decomposed" and whole.groups == whole.engine.group_plans()
+    # Each group's sub-model is planned by the automatic choice without decomposing it again.
+    assert [(g.plan.method, g.plan.name) for g in whole.groups] == [("auto", "dense")] * 2
+    scale = reward_scale(m)
+    assert whole.engine.value(p, scale) == pytest.approx(dp.evaluate(m, p, method="dense"), abs=1e-9)
+    dense = dp.plan(m, p, "dense").engine
+    assert dense.group_plans() == ()
+    vf = dense.value_function(p, scale)
+    assert vf.value == dense.value(p, scale) and vf.table.ndim == len(vf.inds) == 6
+    with pytest.raises(EngineError, match="the decomposed engine gives no value table over the whole interface"):
+        whole.engine.value_function(p, scale)
+    with pytest.raises(EngineError, match="unknown method 'local'"):
+        dp.plan(m, p, method="local")
 
 
 def test_every_engine_gives_the_same_value_and_counts_where_it_applies():
