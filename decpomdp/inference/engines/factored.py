@@ -1,4 +1,4 @@
-"""The approximate engine for factored models too large to enumerate (:mod:`decpomdp.inference.factored`).
+"""The approximate engine for factored models too large to enumerate (:mod:`decpomdp.inference.factored_messages`).
 
 Its values and likelihoods are approximations (:attr:`Engine.exact` is
 False): Boyen-Koller forward messages over clusters of state variables and
@@ -16,9 +16,9 @@ import math
 
 from ...files import check_memory
 from ...models.cache import per_model
-from ..factored import FORWARD_TOL, FactoredNetwork, check_clusters, default_clusters
-from ..scale import reward_scale
-from .base import Assessment, Engine, EStep, agent_counts, joint_sizes, register
+from ..clusters import check_clusters, default_clusters
+from ..factored_messages import FORWARD_TOL, FactoredNetwork
+from .base import Assessment, Engine, EStep, agent_counts, interface_sizes, register
 
 #: The exact engines' bound: from this many interface entries (joint states x
 #: joint nodes: 512 KiB per message, and the exact engines hold tens of
@@ -29,7 +29,7 @@ EXACT_LIMIT = 2 ** 16
 
 @per_model(key=lambda policy, clusters: (policy.structure, clusters))
 def factored_network(model, policy, clusters) -> FactoredNetwork:
-    """The :class:`~decpomdp.inference.factored.FactoredNetwork` for a structure and clusters (built once)."""
+    """The :class:`~decpomdp.inference.factored_messages.FactoredNetwork` for a structure and clusters (built once)."""
     return FactoredNetwork(model, policy, clusters)
 
 
@@ -57,21 +57,21 @@ class FactoredEngine(Engine):
     model : DecPOMDP
     policy : JointPolicy
     clusters : sequence of sequence of str, "joint" or None
-        See :func:`~decpomdp.inference.factored.check_clusters`; default one
+        See :func:`~decpomdp.inference.clusters.check_clusters`; default one
         cluster per state variable with the nodes of the agents acting on it.
 
     Examples
     --------
     >>> import decpomdp as dp
     >>> from decpomdp.inference.scale import reward_scale
-    >>> m = dp.models.firefighting(2); pol = dp.random_policy(m, 2, seed=0)
+    >>> m = dp.models.firefighting(2); pol = dp.random_policy(m, 2, seed=0); scale = reward_scale(m)
     >>> exact = FactoredEngine(m, pol, clusters="joint")
-    >>> abs(exact.value(pol, 0.9) - dp.evaluate(m, pol)) < 1e-9
+    >>> abs(exact.value(pol, scale) - dp.evaluate(m, pol)) < 1e-9
     True
     >>> approx = FactoredEngine(m, pol)
     >>> approx.clusters
     (('h1', 'n_1'), ('h2', 'n_2'), ('h3',))
-    >>> abs(approx.value(pol, 0.9) - dp.evaluate(m, pol)) < 0.05 * abs(dp.evaluate(m, pol))
+    >>> abs(approx.value(pol, scale) - dp.evaluate(m, pol)) < 0.05 * abs(dp.evaluate(m, pol))
     True
     """
 
@@ -102,8 +102,13 @@ class FactoredEngine(Engine):
                      "use smaller clusters (--clusters) or fewer controller nodes")
 
     @classmethod
+    def build(cls, model, policy, facts):
+        """The engine over the caller's clusters (``facts.clusters``; None for the defaults)."""
+        return cls(model, policy, facts.clusters)
+
+    @classmethod
     def assess(cls, model, policy) -> Assessment:
-        states, nodes = joint_sizes(model, policy)
+        states, nodes = interface_sizes(model, policy)
         size = states * nodes
         n = len(default_clusters(model, policy))
         if n < 2:
@@ -119,10 +124,9 @@ class FactoredEngine(Engine):
         counts = agent_counts(self.model, net.prior_owners + net.step_owners, prior + step)
         return EStep(counts, likelihood, scale.value(likelihood), None)
 
-    def value(self, policy, gamma: float) -> float:
-        """The approximate ``V(b0)``: Theorem 1's value of the forward likelihood at ``gamma``."""
-        scale = reward_scale(self.model, gamma)
-        return scale.value(self.network.likelihood(self.network.tables(policy), scale.span, gamma))
+    def value(self, policy, scale) -> float:
+        """The approximate ``V(b0)``: Theorem 1's value of the forward likelihood under ``scale``."""
+        return scale.value(self.network.likelihood(self.network.tables(policy), scale.span, scale.gamma))
 
     def sizes(self) -> dict:
         net = self.network

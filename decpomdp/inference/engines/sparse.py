@@ -1,4 +1,4 @@
-"""The reachability-sparse engine for flat models (:mod:`decpomdp.inference.sparse`).
+"""The reachability-sparse engine for flat models (:mod:`decpomdp.inference.block_chain`).
 
 Each agent's controller is seen as a Moore controller over its joint node
 (:class:`MooreView`): the product of its action tables is ``pi(a | n)``, of
@@ -32,20 +32,19 @@ import numpy as np
 
 from ...controllers import ACTION, OBSERVATION
 from ...dbn import Contraction, Factor, Slot, next_name
-from ..linear import MESSAGE_TOL, VALUE_TOL, DiscountedSystem
 from ...files import check_memory, decode_floats, encode_floats, format_bytes, memory_limit
+from ..block_chain import (DENSE_KERNEL_FILL, KERNEL_BYTES_PER_ENTRY, MAX_JOINT_ENTRIES, CoarseStates, IncompleteLU,
+                           joint_model_sizes, kernel_stats, sparse_network)
 from ..gains import GainsError, NodeGains
-from ..sparse import (DENSE_KERNEL_FILL, KERNEL_BYTES_PER_ENTRY, MAX_JOINT_ENTRIES, CoarseStates, IncompleteLU,
-                      kernel_stats, sparse_network)
-from ..sparse import joint_sizes as flat_sizes
-from .base import Assessment, Engine, EStep, joint_sizes, register
+from ..linear import MESSAGE_TOL, VALUE_TOL, DiscountedSystem
+from .base import Assessment, Engine, EStep, interface_sizes, register
 
 #: The automatic choice takes the sparse engine when the kernel's nonzero
 #: fraction is at most this ...
 MAX_DENSITY = 0.05
 #: ... or this for a factored state, where the dense engine's contractions of
-#: the factors cost more than a flat model's (fire fighting with 3 agents,
-#: density 0.06: 9.5 against 49 ms per EM iteration, ``python benchmarks/em_speed.py``).
+#: the factors cost more than a flat model's, so the sparse engine pays off
+#: at a denser kernel (``python benchmarks/em_speed.py`` times both engines).
 MAX_DENSITY_FACTORED = 0.25
 #: ... and the interface (states x joint nodes) has at least this many
 #: entries (below it a dense LU is cheaper than the Krylov iterations) ...
@@ -56,10 +55,10 @@ MIN_SIZE_FACTORED = 100
 #: (``python benchmarks/preconditioners.py`` measures the steps against the age) ...
 ANCHOR_EVERY = 25
 #: ... and once the Krylov steps beyond the anchor's first E-step's, summed
-#: over its E-steps, exceed this many: a new incomplete LU costs the time of
-#: some 20 to 40 steps on fire fighting with 3 agents and on Mars rovers, and
-#: 15, 25 and 40 measured within the machine's noise of each other
-#: (``python benchmarks/factored.py --exact`` times the runs).
+#: over its E-steps, exceed this many: about what a new incomplete LU costs
+#: in Krylov steps, so the anchor is renewed once the steps it no longer
+#: saves would have paid for a new one (``python benchmarks/factored.py --exact``
+#: times EM runs).
 STALE_STEPS = 40
 
 
@@ -252,8 +251,9 @@ class SparseEngine(Engine):
     --------
     >>> import decpomdp as dp
     >>> from decpomdp.inference.engines.general import DenseEngine
-    >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0)
-    >>> abs(SparseEngine(m, pol).value(pol, 0.9) - DenseEngine(m, pol).value(pol, 0.9)) < 1e-9
+    >>> from decpomdp.inference.scale import reward_scale
+    >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0); scale = reward_scale(m)
+    >>> abs(SparseEngine(m, pol).value(pol, scale) - DenseEngine(m, pol).value(pol, scale)) < 1e-9
     True
     """
 
@@ -262,7 +262,7 @@ class SparseEngine(Engine):
 
     @classmethod
     def assess(cls, model, policy) -> Assessment:
-        S, JA, JO = flat_sizes(model)
+        S, JA, JO = joint_model_sizes(model)
         if S * JA * S > MAX_JOINT_ENTRIES or JA * S * JO > MAX_JOINT_ENTRIES:
             return Assessment(False, False, f"joint tables of {max(S * JA * S, JA * S * JO):,} entries "
                                             f"> {MAX_JOINT_ENTRIES:,.0f}")
@@ -272,7 +272,7 @@ class SparseEngine(Engine):
                 return Assessment(False, False, f"agent {model.agents[i].name}'s controller is not a Moore "
                                                 f"controller: {reason}")
         stats = kernel_stats(model)
-        states, nodes = joint_sizes(model, policy)
+        states, nodes = interface_sizes(model, policy)
         size = states * nodes
         # The kernel (and at most DENSE_KERNEL_FILL times its entries as a dense
         # table), the block chain's blocks three times (the reused buffer, the
@@ -451,8 +451,9 @@ class SparseEngine(Engine):
         start = others(B, Nn, lambda j: [Factor.unchecked(moore[j][0], [Nn[j]])], [Nn[i]])
         return NodeGains(reward, future, start)
 
-    def value(self, policy, gamma: float) -> float:
+    def value(self, policy, scale) -> float:
         net = self.network
+        gamma = scale.gamma
         t = net.tables(self.moore_tables(policy))
         P, PT = self._chain(t)
         V = self._system(P, PT, gamma, CoarseStates(P, gamma)).values(net.reward_table(t), VALUE_TOL)
