@@ -121,9 +121,10 @@ def _cmd_evaluate(args) -> int:
     print(f"{evaluate(m, pol, method=args.method, clusters=clusters):.12g}")
     how = plan(m, pol, args.method, clusters)  # the same plan evaluate used (kept per structure)
     if not how.exact:
-        print(f"decpomdp evaluate: note: approximate value (the {how.name} engine over {len(how.engine.clusters)} "
-              f"clusters; {how.reason})" + ("" if args.episodes else
-              "; --episodes N adds a Monte Carlo estimate"), file=sys.stderr)
+        clusters = how.sizes.get("clusters")
+        over = f" over {clusters} clusters" if clusters else ""
+        print(f"decpomdp evaluate: note: approximate value (the {how.name} engine{over}; {how.reason})"
+              + ("" if args.episodes else "; --episodes N adds a Monte Carlo estimate"), file=sys.stderr)
     if args.episodes:
         r = simulate(m, pol, episodes=args.episodes, seed=args.seed)
         print(f"simulated {r.mean:.6g} +- {1.96 * r.stderr:.3g} (95%; {r.episodes} episodes, horizon {r.horizon}, "

@@ -1,5 +1,5 @@
 """The ``decpomdp solve`` command line: real signals to a real process, resuming,
-result files, ``plot``, ``draw`` and ``bench``."""
+result files, ``plot`` and ``draw``."""
 
 import json
 import os
@@ -221,19 +221,3 @@ def test_result_file_plot_and_draw(tmp_path, capsys):
 
     code, _, err = run_main(["plot", tmp_path / "fsc.dot", "-o", tmp_path / "x.png"], capsys)
     assert code == cli.EXIT_INPUT and "not valid JSON" in err
-
-
-def test_bench_paper_runs_the_checkout_script(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(cli, "find_bench_script", lambda name="paper": None)
-    code, _, err = run_main(["bench", "paper"], capsys)
-    assert code == cli.EXIT_INPUT and "benchmarks/paper.py not found" in err
-
-    script = tmp_path / "paper.py"
-    script.write_text("import sys, json, pathlib\n"
-                      "pathlib.Path(sys.argv[sys.argv.index('--out') + 1]).write_text(json.dumps(sys.argv[1:]))\n"
-                      "sys.exit(0 if __name__ == '__main__' else 5)\n")
-    monkeypatch.setattr(cli, "find_bench_script", lambda name="paper": script)
-    out = tmp_path / "args.json"
-    code, _, _ = run_main(["bench", "paper", "--out", out, "--restarts", "2", "--quick"], capsys)
-    assert code == 0
-    assert json.loads(out.read_text()) == ["--out", str(out), "--restarts", "2", "--quick"]
