@@ -6,7 +6,7 @@ or a model file (``.dpomdp``, ``.dpomdp.gz``, ``.ndpomdp``).
 
 Exit status: 0 success; 1 an unexpected error (with a traceback); 2 bad
 input (unreadable or malformed model, policy, result or checkpoint file, bad
-arguments); 3 a missing optional dependency; 130 a solve stopped by Ctrl-C
+arguments, a planner that failed at some restart); 3 a missing optional dependency; 130 a solve stopped by Ctrl-C
 (SIGINT) or SIGTERM, after writing the best policy so far to ``--out`` and
 the state to ``--checkpoint`` (and any command stopped by Ctrl-C before its
 work began, with one line on stderr); 141 the reader of the output went away
@@ -51,7 +51,8 @@ EXIT_BROKEN_PIPE = 141
 EXIT_STATUS_HELP = f"""exit status:
   0    success
   1    unexpected error (a traceback follows)
-  {EXIT_INPUT}    bad input: unreadable or malformed model, policy, result or checkpoint file, bad arguments
+  {EXIT_INPUT}    bad input: unreadable or malformed model, policy, result or checkpoint file, bad arguments;
+       a planner that failed at some restart (the other restarts' best is written to --out)
   {EXIT_DEPENDENCY}    a missing optional dependency (matplotlib: [plot], dask: [distributed])
   {EXIT_INTERRUPTED}  solve stopped by Ctrl-C (SIGINT) or SIGTERM: the best policy so far was written to
        --out and the state to --checkpoint (continue with --resume); any command stopped by Ctrl-C
@@ -205,7 +206,7 @@ class _Progress:
             if self.last is not None:
                 self.bar.set_postfix_str(self.short(*self.last), refresh=False)
             self.bar.update(1)
-        self.say(f"restart {k}: value {run.value:.10g} after {run.e_steps} E-steps ({run.stopped})")
+        self.say(f"restart {k}: value {run.value:.10g} after {run.e_steps} E-steps ({run.planner}, {run.stopped})")
 
     def close(self, interrupted: bool) -> None:
         if self.bar is not None:
@@ -508,10 +509,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     default = Settings.default
     p = sub.add_parser(
-        "solve", help="plan controllers by EM with random restarts",
+        "solve", help="plan controllers: restarts of EM, the pipeline or any planner; keep the best",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="Plan finite-state controllers by EM (Kumar & Zilberstein 2010) with random restarts; "
-                    "keep the best.",
+        description="Plan finite-state controllers with restarts of the algorithm's planners (default: the "
+                    "pipeline, EM of Kumar & Zilberstein 2010 among its starts); keep the best.",
         epilog="""progress:
   On a terminal (and with tqdm installed) a progress bar on stderr shows the restart, iteration,
   value, likelihood and best value so far; otherwise a plain line on stdout every --every

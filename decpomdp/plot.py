@@ -45,7 +45,7 @@ def plot_result(result, path=None, *, size=DEFAULT_SIZE, dpi: int = DEFAULT_DPI,
     Parameters
     ----------
     result : SolveResult, dict or path
-        See :func:`~decpomdp.em.result_runs`.
+        See :func:`~decpomdp.solver.result_runs`.
     path : str or Path, optional
         Write the picture there (PNG, PDF, SVG... by extension).
     size : (int, int)

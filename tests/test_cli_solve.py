@@ -153,7 +153,7 @@ def test_plain_progress_lines_and_quiet(tmp_path, capsys):
     matches = [LINE.match(line) for line in out.splitlines() if LINE.match(line)]
     assert [(int(m.group(1)), int(m.group(2))) for m in matches] == [(0, 0), (0, 10), (0, 20), (1, 0), (1, 10),
                                                                       (1, 20)]
-    assert re.search(r"^restart 1: value \S+ after 21 E-steps \(max_iter\)$", out, re.M)
+    assert re.search(r"^restart 1: value \S+ after 21 E-steps \(em, max_iter\)$", out, re.M)
     code, out, err = run_main(["solve", "dectiger", "--nodes", "2", "--restarts", "1", "--max-iter", "5",
                                "--quiet"], capsys)
     assert (code, out, err) == (0, "", "")
