@@ -83,12 +83,31 @@ def test_no_import_cycles():
     assert not cycles, "import cycles: " + "; ".join(" -> ".join(c + [c[0]]) for c in cycles[:5])
 
 
+def upward_imports(g: nx.DiGraph) -> list:
+    """The imports of ``g`` that point up the layers."""
+    return [f"{a} -> {b} (line {d['line']})" for a, b, d in g.edges(data=True) if layer(b) > layer(a)]
+
+
 def test_imports_point_down_and_sit_at_module_level():
     g = graph()
-    upward = [f"{a} -> {b} (line {d['line']})" for a, b, d in g.edges(data=True) if layer(b) > layer(a)]
+    upward = upward_imports(g)
     assert not upward, "upward imports: " + ", ".join(upward)
     lazy = [f"{a} -> {b} (line {d['line']})" for a, b, d in g.edges(data=True) if not d["top"]]
     assert not lazy, "imports inside functions: " + ", ".join(lazy)
+
+
+@pytest.mark.parametrize("importer,imported", [
+    ("decpomdp.em.run", "decpomdp.planners.base"),        # EM must not know the planners
+    ("decpomdp.planners.periodic", "decpomdp.solver.schedules"),  # nor a planner the solver
+    ("decpomdp.runs", "decpomdp.em.state"),               # nor the runs' vocabulary EM
+    ("decpomdp.solver.solve", "decpomdp.cli"),            # nor the solver the command line
+])
+def test_an_import_across_the_folders_in_the_wrong_direction_is_caught(importer, imported):
+    g = graph()
+    assert importer in g and imported in g
+    assert not upward_imports(g)
+    g.add_edge(importer, imported, line=1, top=True)
+    assert upward_imports(g) == [f"{importer} -> {imported} (line 1)"]
 
 
 def test_the_graph_sees_known_edges():
@@ -98,6 +117,8 @@ def test_the_graph_sees_known_edges():
     assert g.has_edge("decpomdp.inference.plan", "decpomdp.inference.clusters")
     assert g.has_edge("decpomdp.models.flat", "decpomdp.dbn.contraction")
     assert g.has_edge("decpomdp", "decpomdp.em")
+    assert g.has_edge("decpomdp.solver.restarts", "decpomdp.planners")
+    assert g.has_edge("decpomdp.planners.em_starts", "decpomdp.em")
 
 
 def test_public_api_by_role():
@@ -107,7 +128,8 @@ def test_public_api_by_role():
     assert m.n_agents == 3 and "dectiger" in dp.models.names()
     for name in ("load", "save", "FSC", "Controller", "JointPolicy", "random_policy", "evaluate", "simulate",
                  "solve", "e_step", "plan", "Settings", "ModelError", "FactorError", "PolicyError", "EngineError",
-                 "SettingsError", "DpomdpParseError", "NdpomdpParseError", "CheckpointError", "EvaluationError"):
+                 "SettingsError", "DpomdpParseError", "NdpomdpParseError", "CheckpointError", "EvaluationError",
+                 "register_planner", "planner_names", "PlannerError"):
         assert name in dp.__all__ and hasattr(dp, name), name
     # No module is named after its package or after a function it holds.
     assert not (PACKAGE / "models" / "decpomdp.py").exists()

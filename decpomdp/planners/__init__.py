@@ -4,7 +4,7 @@ A planner is any callable ``planner(context)`` returning a policy, a
 sequence of policies or a run (:mod:`.base`); the solver runs every one the
 same way.  Built in:
 
-* ``em``, ``improve``, ``mealy`` (:mod:`.em`): EM from a random Moore FSC, the
+* ``em``, ``improve``, ``mealy`` (:mod:`.em_starts`): EM from a random Moore FSC, the
   same polished by improvement sweeps, EM from a random Mealy controller;
 * ``periodic`` (:mod:`.periodic`): an MBDP search (:mod:`.mbdp`) into a
   periodic controller, with EM and sweeps from it;
@@ -18,7 +18,7 @@ theirs under the ``decpomdp.planners`` entry points (:mod:`.registry`).
 
 from .base import Context, PlannerError, run_planner
 from .baselines import baseline_policy, firefighting_baseline, myopic_policy, recycling_team_baseline
-from .em import EMPlanner, ImprovePlanner, MealyPlanner
+from .em_starts import EMPlanner, ImprovePlanner, MealyPlanner
 from .improve import GAIN_TOL, Grower, Improver, grow_run, grown, improve_run, round_policy
 from .mbdp import MbdpResult, TreeLayer, mbdp_search, mbdp_start
 from .open_loop import OpenLoopPlanner, best_open_loop

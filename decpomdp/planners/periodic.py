@@ -20,7 +20,7 @@ import numpy as np
 from ..controllers import FSC, JointPolicy, Mealy, periodic_from_choices
 from ..inference import reward_scale
 from ..runs import Record, RunResult, StopReason
-from .em import ImprovePlanner, em_run
+from .em_starts import ImprovePlanner, em_run
 from .improve import improve_run
 from .mbdp import mbdp_search
 from .registry import builtin
