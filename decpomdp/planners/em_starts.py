@@ -84,9 +84,9 @@ class MealyPlanner:
     Examples
     --------
     >>> import decpomdp as dp
-    >>> r = dp.solve(dp.models.get("recycling"), algorithm="mealy", nodes=1, restarts=1, max_iter=300)
-    >>> type(r.policy.controllers[0]).__name__, round(r.value, 3)
-    ('Mealy', 31.929)
+    >>> r = dp.solve(dp.models.get("recycling"), algorithm="mealy", nodes=1, restarts=2, max_iter=300)
+    >>> type(r.policy.controllers[0]).__name__, [round(run.value, 3) for run in r.runs]  # best known 31.929
+    ('Mealy', [31.496, 31.929])
     """
 
     nodes: int | None = None

@@ -1,72 +1,44 @@
 """A finite-horizon start for EM: memory-bounded point-based search (MBDP) into periodic controllers.
 
 Seuken & Zilberstein's MBDP (IJCAI 2007) builds, bottom up, at most
-``width`` deterministic policy trees per agent per step: the exhaustive
-backup of the previous step's trees, of which the trees best for a few
-belief points reached top down by heuristics are kept.  Here the trees of
-horizons ``H, H-1, ..., H-M+1`` become the layers of a periodic controller
-(:mod:`decpomdp.controllers.periodic`, Pajarinen & Peltonen, NIPS 2011), whose
-last layer loops to layer 0; rounds of point-based improvement on the
-periodic controller follow.  Everything runs on the flat joint tables
-``b0, T, O, R`` of :func:`decpomdp.models.joint_tables`, for any number of
-agents.
+``width`` deterministic policy trees per agent per step, keeping of each
+step's exhaustive backup the trees best for a few belief points.  Here the
+trees of horizons ``H, ..., H-M+1`` become the layers of a periodic
+controller (Pajarinen & Peltonen, NIPS 2011) whose last layer loops to layer
+0, and rounds of point-based improvement follow.  Everything runs on the
+flat joint tables of :func:`decpomdp.models.joint_tables`, for any number of
+agents; :func:`mbdp_search` says what it returns.
 
-The rules, exactly:
+* **The backup** is exhaustive but implicit: an agent's ``|A_i| *
+  width^|O_i|`` candidate trees are never listed.  At a belief point and a
+  joint action, the children maps of all agents but one are enumerated (up
+  to ``max_maps`` combinations) and the remaining agent's child per
+  observation is a best response, so the best joint tree is found exactly;
+  above the bound, alternating best responses from the myopic maps and
+  :data:`RESTARTS` random ones.
+* **Belief points** of the trees of depth ``t`` are the state distribution
+  at ``t`` under the joint MDP policy, then distributions along sampled
+  trajectories of :data:`HEURISTICS` (QMDP, the MDP policy, random joint
+  actions and, in the rounds, the current controller) at depths
+  ``t + j M``, conditioned on the joint actions only: a distribution given
+  observations no single agent holds makes trees open doors too early.
+* **Kept trees**: the best joint tree at each point adds its agents' trees,
+  then the second best at each point, and so on (up to ``RANKS * width``)
+  until every agent has ``width``; the ranks give the sets the variety one
+  belief cannot (at Dec-Tiger's uniform belief, listening then opening on
+  one side is second best, and the optimal horizon-3 policy is made of such
+  trees).
+* **Closing the loop**: each last-layer node moves, per observation, to the
+  layer-0 node best from the belief point it was selected at, jointly with
+  the other agents' nodes selected there.
+* **Rounds** rebuild the layers, last to first, as backups of the next layer
+  with the periodic controller's values (iterated layer backups to
+  :data:`EVALUATION_TOL`), the current controller among the heuristics; the
+  exact value of every controller met is computed and the best returned, so
+  rounds never lower the value.  Start nodes: layer 0's best joint node at ``b0``.
 
-* **Trees and their values.**  A layer holds, per agent, ``width`` trees: a
-  root action and, per own observation, a child in the next layer.  The value
-  of a joint tree (one tree per agent) at a state is computed by backward
-  induction, ``V(q, s) = R(s, a_q) + g sum_{s', o} T(s, a_q, s') O(a_q, s', o)
-  V'(child(q, o), s')``, for all joint trees at once.
-* **The backup, exhaustive but implicit.**  An agent has ``|A_i| *
-  width^|O_i|`` candidate trees; they are never listed.  For a belief point
-  ``b`` and a joint action the value of a choice of children is a sum over
-  joint observations in which agent ``i``'s child depends only on ``o_i``.  So
-  the best joint tree is found exactly by enumerating the children maps of
-  all agents but one (``width^|O_j|`` each) and choosing the remaining agent's
-  child per observation as a best response, when the enumeration has at most
-  ``max_maps`` combinations; every agent for which it does takes its turn as
-  the best-responding one.  Above that bound: alternating best responses
-  (each agent's best child per observation against the others' maps, until
-  nothing changes) from the myopic maps and ``RESTARTS`` random ones.
-* **Belief points.**  The trees of depth ``t`` (horizon ``H - t``) serve, in
-  the periodic controller, at times ``t, t + M, t + 2M, ...``: their points are
-  first the state distribution at ``t`` under the joint MDP policy (``b0`` at
-  ``t = 0``), then the state distributions along trajectories sampled with
-  each heuristic, at depths ``t + j M`` (``j < ROUND_DEPTHS``), in turn:
-  ``"qmdp"`` (the joint action best for the current distribution under the
-  MDP's action values: a centralised POMDP heuristic), ``"mdp"`` (the MDP
-  policy's action for the sampled state), ``"random"`` (a uniform joint
-  action) and, in the rounds, ``"policy"`` (the current controller); up to
-  ``belief_points``, duplicates removed.  Along a trajectory the distribution
-  is conditioned on the joint actions only (``CONDITIONING = ("none",)``):
-  conditioning on every agent's or on one agent's observations as well
-  (``"all"``, ``"one"``) was measured worse (Dec-Tiger, 3 x 3: 7.09 against
-  11.15; box pushing, Mars rovers: no better), since a joint tree chosen for a
-  posterior that no single agent holds opens doors too early.
-* **Which trees are kept.**  At each point the joint trees are ranked (the
-  exact backup ranks the enumerated maps, each with its best response; the
-  alternating one its distinct local optima).  First the best joint tree at
-  each point adds its agents' trees to their sets (a tree already there is not
-  added twice), then the second best at each point, the third, ... (up to
-  ``RANKS * width``), until every agent has ``width`` trees; an agent with
-  fewer repeats its first trees (duplicate nodes are harmless).  The ranks
-  give the sets the variety a single belief cannot: at Dec-Tiger's uniform
-  belief, listening then opening on one side is second best, and these are
-  the trees the optimal horizon-3 policy is made of.
-* **Closing the loop.**  The last layer keeps its root actions; each of its
-  nodes moves, per observation, to the layer-0 node that is best from the
-  belief point it was selected at, chosen jointly with the other agents'
-  nodes selected at that point (their joint action kept), with layer 0's
-  tree values as the continuation.
-* **Rounds.**  Each round starts from the best controller so far, rebuilds
-  its layers from the last to the first as backups of the next layer with the
-  periodic controller's values (per layer, joint node and state, from iterated
-  layer backups to ``EVALUATION_TOL`` relative to ``max|R| / (1 - g)``) at belief points
-  of depths ``m + j M`` with the current controller among the heuristics, and
-  closes the loop again as above.  The exact value of each controller met is
-  computed and the best is returned, so rounds never lower the value.
-* **Start nodes**: the joint node of layer 0 with the highest value at ``b0``.
+``python benchmarks/quality.py`` measures the starts this search gives the
+pipeline (``benchmarks/results/quality.md``).
 """
 
 from __future__ import annotations
@@ -86,8 +58,8 @@ from ..inference.scale import discount_of
 #: Enumerate the children maps of all agents but one exactly up to this many combinations.
 DEFAULT_MAX_MAPS = 4096
 
-#: Rounds of point-based improvement on the periodic controller (measured: box pushing 3 x 2
-#: 90.4 -> 123.8 and 3 x 3 90.5 -> 140.7 after two rounds; Dec-Tiger gains nothing).
+#: Rounds of point-based improvement on the periodic controller (the search keeps the best
+#: controller it meets, so a round never lowers the value).
 DEFAULT_ROUNDS = 2
 
 #: Random starts of the alternating best responses (besides the myopic one).
@@ -201,9 +173,6 @@ class _Flat:
         self.S, self.JA, self.JO, self.gamma, self.memory_limit = S, JA, JO, gamma, memory_limit
         self.act_of = np.array(np.unravel_index(np.arange(JA), self.A))  # (N, JA)
         self.obs_of = np.array(np.unravel_index(np.arange(JO), self.O))  # (N, JO)
-        # Per agent, P(o_i | a, s'): (JA, S', O_i).
-        obs = self.Obs.reshape([JA, S] + self.O)
-        self.marginal_obs = [obs.sum(axis=tuple(2 + j for j in range(self.n) if j != i)) for i in range(self.n)]
         self.model_name = model.name
 
 
@@ -231,28 +200,12 @@ def _marginal(flat: _Flat, mdp: np.ndarray, depth: int) -> np.ndarray:
     return b
 
 
-#: Which agents' observations the beliefs of successive trajectories condition on, in turn:
-#: "none" (the state distribution given the joint actions), "all", "one" (each agent in turn).
-CONDITIONING = ("none",)
-
-
-def _conditioning(n: int, agents: int) -> np.ndarray:
-    """``seen[k, i]``: whether trajectory ``k``'s belief conditions on agent ``i``'s observations."""
-    modes = []
-    for mode in CONDITIONING:
-        if mode == "one":
-            modes += [np.arange(agents) == i for i in range(agents)]
-        else:
-            modes.append(np.full(agents, mode == "all"))
-    return np.array([modes[k % len(modes)] for k in range(n)], dtype=bool).reshape(n, agents)
-
-
 def _sample(flat: _Flat, rng, heuristic: str, n: int, depths, mdp, controller=None) -> list:
-    """State distributions at ``depths`` along ``n`` trajectories of ``heuristic``, given the
-    joint actions and, per :data:`CONDITIONING`, the observations of every agent or of one."""
+    """State distributions at ``depths`` along ``n`` trajectories of ``heuristic``, given the joint
+    actions only (a distribution conditioned on observations no single agent holds makes trees
+    open doors too early)."""
     S = flat.S
     b = np.broadcast_to(flat.b0, (n, S)).copy()
-    seen = _conditioning(n, flat.n)
     s = (rng.random(n)[:, None] > np.cumsum(flat.b0)[None, :]).sum(axis=1).clip(0, S - 1)
     if controller is not None:
         acts, succ, start, M = controller
@@ -281,16 +234,7 @@ def _sample(flat: _Flat, rng, heuristic: str, n: int, depths, mdp, controller=No
         for x in np.unique(a):  # one product per joint action taken
             rows = a == x
             prior[rows] = b[rows] @ flat.Tt[x]
-        # The posterior given the observations of the agents in ``seen``: none, all or one.
-        likelihood = np.ones_like(b)
-        every = seen.all(axis=1)
-        likelihood[every] = flat.Obs[a[every], :, o[every]]
-        for i in range(flat.n):
-            rows = seen[:, i] & ~every
-            if rows.any():
-                likelihood[rows] = flat.marginal_obs[i][a[rows], :, flat.obs_of[i][o[rows]]]
-        b = prior * likelihood
-        b /= b.sum(axis=1, keepdims=True)
+        b = prior / prior.sum(axis=1, keepdims=True)
         if controller is not None:
             m = t % M
             node = np.stack([succ[m][i][node[:, i], flat.obs_of[i][o]] for i in range(flat.n)], axis=1)
