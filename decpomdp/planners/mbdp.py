@@ -509,7 +509,7 @@ def _start(flat, V0: np.ndarray) -> tuple:
 
 def mbdp_search(model, layers: int, width: int, *, horizon: int | None = None, belief_points: int | None = None,
                 rounds: int = DEFAULT_ROUNDS, heuristics=HEURISTICS, epsilon: float = 0.0, seed=0,
-                max_maps: int = DEFAULT_MAX_MAPS, discount=None, memory_limit=None, deadline=None) -> MbdpResult:
+                max_maps: int = DEFAULT_MAX_MAPS, discount=None, memory_limit=None, clock=None) -> MbdpResult:
     """MBDP trees of horizon ``horizon`` turned into periodic controllers (see the module notes).
 
     Parameters
@@ -541,9 +541,9 @@ def mbdp_search(model, layers: int, width: int, *, horizon: int | None = None, b
         Overrides the model's; must lie in (0, 1).
     memory_limit : optional
         As :func:`decpomdp.files.check_memory`.
-    deadline : float, optional
-        A ``time.perf_counter()`` value: no round begins after it (the best
-        controller so far is returned; the trees and the first loop always run).
+    clock : decpomdp.runs.Clock, optional
+        No round begins after its deadline (the best controller so far is
+        returned; the trees and the first loop always run).
 
     Returns
     -------
@@ -613,7 +613,7 @@ def mbdp_search(model, layers: int, width: int, *, horizon: int | None = None, b
     history = [value]
 
     for _ in range(rounds):
-        if deadline is not None and time.perf_counter() >= deadline:
+        if clock is not None and clock.late():
             break
         # Each round starts from the best controller so far (a failed round is a new try).
         _, acts, succ, V, start = best

@@ -94,7 +94,7 @@ class PeriodicPlanner:
         width = self.width(context)
         try:
             search = mbdp_search(model, self.layers, width, seed=context.rng, discount=context.discount,
-                                 rounds=PERIODIC_ROUNDS, deadline=context.deadline)
+                                 rounds=PERIODIC_ROUNDS, clock=context.clock)
         except ValueError:  # the flat joint tables do not fit (ResourceError) or too many agents
             return ImprovePlanner()(context.fresh())
         scale = reward_scale(model, context.discount)

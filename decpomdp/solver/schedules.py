@@ -33,10 +33,9 @@ from ..planners.registry import reserve
 
 _IMPROVE = ImprovePlanner()
 
-#: Two agents: restart k's planner.  Measured (gamma 0.9, ``benchmarks/results/quality.md``): 3 x 3 gives
-#: Dec-Tiger 13.45, 5 x 3 box pushing 199.8, 3 x 5 Mars 24.4, a 1-node Mealy controller recycling 31.929.
-#: Restart 0 is EM's restart 0 with its sweeps (recycling with 2 nodes: periodic 3 x 2 alone gives
-#: 26.3, EM 31.496).
+#: Two agents: restart k's planner.  Each start is there because it reaches a benchmark's best
+#: known value that the others miss (``python benchmarks/quality.py``, ``benchmarks/results/quality.md``);
+#: restart 0 is EM's restart 0 with its sweeps, so that one restart is never below plain EM.
 SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0), MealyPlanner(1), PeriodicPlanner(5, 0), PeriodicPlanner(3, 2),
             OpenLoopPlanner(), PeriodicPlanner(4, 0), PeriodicPlanner(3, 1))
 
