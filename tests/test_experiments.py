@@ -114,9 +114,9 @@ def test_interruption_between_restarts_keeps_the_finished_ones(reference):
 
 
 def test_interruption_during_the_final_evaluation_finishes_it(monkeypatch, reference):
-    import decpomdp.em.run as run_module
+    from decpomdp.inference.plan import EngineChoice
 
-    real = run_module.evaluate
+    real = EngineChoice.value  # the final evaluation's (EM's E-steps run on the engine itself)
     calls = []
 
     def evaluate_hit_by_ctrl_c(*args, **kwargs):
@@ -125,7 +125,7 @@ def test_interruption_during_the_final_evaluation_finishes_it(monkeypatch, refer
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(run_module, "evaluate", evaluate_hit_by_ctrl_c)
+    monkeypatch.setattr(EngineChoice, "value", evaluate_hit_by_ctrl_c)
     r = solve(MODEL, **SMALL)
     assert r.interrupted and len(r.runs) == 1
     run = r.runs[0]

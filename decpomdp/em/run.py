@@ -102,7 +102,7 @@ def run_em(model, policy: JointPolicy | None, settings=None, *, callback=None, s
     >>> import decpomdp as dp
     >>> m = dp.models.dectiger(); start = dp.random_policy(m, 2, seed=0)
     >>> r = run_em(m, start, max_iter=20)  # SQUAREM: converged to the tolerance within 20 iterations
-    >>> r.value > dp.evaluate(m, start), r.stopped, r.e_steps < 21
+    >>> r.value > dp.evaluate(m, start), str(r.stopped), r.e_steps < 21
     (True, 'tolerance', True)
 
     Plain EM, stopped after 8 iterations and continued: the same policy as one run.

@@ -46,7 +46,7 @@ class RunState:
     >>> states = []
     >>> m = dp.models.dectiger()
     >>> r = dp.em.run_em(m, dp.random_policy(m, 2, seed=0), max_iter=5, on_state=states.append, accelerate="none")
-    >>> [s.iteration for s in states], states[-1].stopped
+    >>> [s.iteration for s in states], str(states[-1].stopped)
     ([1, 2, 3, 4, 5, 6], 'max_iter')
     """
 

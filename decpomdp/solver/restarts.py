@@ -87,9 +87,9 @@ def run_restart(model, k: int, state, settings, clock: Clock | None = None, call
     --------
     >>> import decpomdp as dp
     >>> m = dp.models.dectiger(); s = dp.Settings(nodes=2, restarts=2, max_iter=5)
-    >>> r = run_restart(m, 1, None, s)
-    >>> r.seed, r.planner
-    ((0, 1), 'improve')
+    >>> r = run_restart(m, 1, None, s)  # the pipeline's restart 1: a periodic start
+    >>> r.seed, r.planner, r.history[0].phase
+    ((0, 1), 'periodic', 'mbdp')
     """
     schedule = schedule_for(settings.algorithm) if schedule is None else schedule
     name, planner = schedule.planner_for(model, settings, k)
