@@ -260,14 +260,18 @@ def run_planner(planner, context: Context) -> RunResult:
             _checked(out, context, "returned")  # raises: names what came back
             raise
         stopped = StopReason.FINISHED
-        for policy in policies:
-            policy = _checked(policy, context, "yielded")
-            if run.add(policy, context.evaluate(policy), context):
-                stopped = StopReason.CALLBACK
-                break
-            if context.late():
-                stopped = StopReason.TIME_LIMIT
-                break
+        try:
+            for policy in policies:
+                policy = _checked(policy, context, "yielded")
+                if run.add(policy, context.evaluate(policy), context):
+                    stopped = StopReason.CALLBACK
+                    break
+                if context.late():
+                    stopped = StopReason.TIME_LIMIT
+                    break
+        finally:
+            if hasattr(policies, "close"):
+                policies.close()  # a generator's own clean-up runs now, not at garbage collection
         if run.best is None:
             raise PlannerError(f"{who} yielded no policy")
         return run.result(stopped)

@@ -235,6 +235,25 @@ def _counts(run: RunResult) -> tuple:
     return (last.e_steps, last.m_steps) if last else (0, 0)
 
 
+class _Recorder:
+    """Appends a record of every accepted change to a copy of a run's history and reports it;
+    the E-steps count the evaluations the improver made since the last record."""
+
+    def __init__(self, context, history, e_steps: int, m_steps: int, improver: Improver):
+        self.context, self.improver = context, improver
+        self.history = list(history)
+        self.e_steps, self.m_steps = e_steps, m_steps
+        self.scale = reward_scale(context.model, context.discount)
+
+    def __call__(self, policy, value: float, phase: str) -> None:
+        self.e_steps += self.improver.evaluations
+        self.improver.evaluations = 0
+        r = Record(len(self.history), self.scale.likelihood(value), value, self.context.clock.seconds(),
+                   self.e_steps, self.m_steps, phase)
+        self.history.append(r)
+        self.context.report(r, policy)
+
+
 def improve_run(context, run: RunResult) -> RunResult:
     """``run`` continued by rounding (phase ``"polish"``) and improvement sweeps (``"sweep"``),
     each accepted change a record reported through ``context``; never worse than ``run``.
@@ -250,18 +269,9 @@ def improve_run(context, run: RunResult) -> RunResult:
     >>> r.value >= r.history[0].value, {h.phase for h in r.history} <= {"em", "polish", "sweep"}
     (True, True)
     """
-    scale = reward_scale(context.model, context.discount)
     improver = Improver(context.model, context.discount, context.engines, clock=context.clock)
-    history = list(run.history)
-    e_steps, m_steps = _counts(run)
-
-    def record(policy, value, phase):
-        nonlocal e_steps
-        e_steps += improver.evaluations
-        improver.evaluations = 0
-        r = Record(len(history), scale.likelihood(value), value, context.clock.seconds(), e_steps, m_steps, phase)
-        history.append(r)
-        context.report(r, policy)
+    record = _Recorder(context, run.history, *_counts(run), improver)
+    history, scale = record.history, record.scale
 
     policy, value = run.policy, run.value
     rounded = round_policy(policy)
@@ -307,20 +317,11 @@ def grow_run(context, run: RunResult) -> RunResult:
     True
     """
     model, settings = context.model, context.settings
-    scale = reward_scale(model, context.discount)
     grower = Grower(model, context.discount, context.engines, clock=context.clock)
     caps = [settings.nodes] * model.n_agents if isinstance(settings.nodes, int) else list(settings.nodes)
-    history = list(run.history)
-    e_steps = history[-1].e_steps if history else 0
-    m_steps = history[-1].m_steps if history else 0
-
-    def record(policy, value, phase):
-        nonlocal e_steps
-        e_steps += grower.evaluations
-        grower.evaluations = 0
-        r = Record(len(history), scale.likelihood(value), value, context.clock.seconds(), e_steps, m_steps, phase)
-        history.append(r)
-        context.report(r, policy)
+    last = run.history[-1] if run.history else None
+    record = _Recorder(context, run.history, last.e_steps if last else 0, last.m_steps if last else 0, grower)
+    history = record.history
 
     policy, value = run.policy, run.value
     while not grower.late():
