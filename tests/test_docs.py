@@ -41,7 +41,10 @@ PAGES = [
     "api/models.html",
     "api/controllers.html",
     "api/inference.html",
+    "api/runs.html",
     "api/em.html",
+    "api/planners.html",
+    "api/solver.html",
     "api/plot.html",
     "api/draw.html",
     "api/cli.html",
@@ -85,7 +88,10 @@ def test_page_exists(html, page):
     assert "<h1" in path.read_text(encoding="utf-8"), f"{page} has no title"
 
 
-@pytest.mark.parametrize("name", [n for n in dp.__all__ if n not in ("dbn", "em", "inference", "models")])
+SUBPACKAGES = ("dbn", "em", "inference", "models", "planners", "runs", "solver")
+
+
+@pytest.mark.parametrize("name", [n for n in dp.__all__ if n not in SUBPACKAGES])
 def test_top_level_name_has_an_api_page(html, name):
     page = html / "api" / "generated" / f"decpomdp.{name}.html"
     assert page.is_file(), f"no API page for decpomdp.{name}"

@@ -92,7 +92,7 @@ def run_em(model, policy: JointPolicy | None, settings=None, *, callback=None, s
 
     Returns
     -------
-    RunResult
+    decpomdp.runs.RunResult
         Ctrl-C (KeyboardInterrupt) ends the run and returns the best policy so
         far with ``stopped == "interrupted"`` and ``interrupted == True``; a
         second interrupt during the final evaluation propagates.
@@ -205,7 +205,7 @@ def run_em(model, policy: JointPolicy | None, settings=None, *, callback=None, s
 
 def result_from_state(model, state: RunState, discount=None, seed=None, restart=None, clusters=None,
                       planner: str | None = None) -> RunResult:
-    """The :class:`RunResult` a run cut at ``state`` returns (evaluates its best policy).
+    """The :class:`~decpomdp.runs.RunResult` a run cut at ``state`` returns (evaluates its best policy).
 
     Examples
     --------

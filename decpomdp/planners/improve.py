@@ -12,7 +12,7 @@ kept only if the exact value ``V(b0)`` rises, so a sweep never lowers it.
 
 * :func:`round_policy`: every distribution to its most likely entry;
 * :meth:`Improver.sweep`: rounds of greedy updates over every agent's nodes until none helps;
-* :meth:`Grower.grow`: one more node for an agent, kept where the value rises;
+* :meth:`~decpomdp.planners.Grower.grow`: one more node for an agent, kept where the value rises;
 * :func:`improve_run` and :func:`grow_run`: a planner's run continued by
   rounding and sweeps, or by growth, every accepted change a record.
 
@@ -193,7 +193,7 @@ def grown(controller: FSC, source: int, observation: int) -> FSC:
 
 
 class Grower(Improver):
-    """:class:`Improver` that also adds nodes (see :meth:`grow`)."""
+    """:class:`Improver` that also adds nodes (see :meth:`Grower.grow`)."""
 
     def grow(self, policy, value: float, agent: int, max_nodes: int, tries: int = 8) -> tuple:
         """Try adding one node to ``agent``'s FSC: ``(policy, value, grown)``.
@@ -299,7 +299,7 @@ def improve_run(context, run: RunResult) -> RunResult:
 
 def grow_run(context, run: RunResult) -> RunResult:
     """``run`` continued by controller growth: while the value rises, each agent's Moore FSC gets
-    the node :meth:`Grower.grow` proposes, up to ``Settings.nodes`` nodes, with sweeps after every
+    the node :meth:`~decpomdp.planners.Grower.grow` proposes, up to ``Settings.nodes`` nodes, with sweeps after every
     round; each accepted change a record (phase ``"grow"`` or ``"sweep"``).  The sizes reached are
     the returned policy's; it cannot be continued (``state`` None).
 

@@ -2,7 +2,7 @@
 
 Each agent repeating one action is a one-node controller; the best such
 joint policy is found by enumerating joint actions (up to
-:data:`OPEN_LOOP_ENUMERATION`; beyond, by coordinate ascent), then sweeps
+``OPEN_LOOP_ENUMERATION``; beyond, by coordinate ascent), then sweeps
 improve it and growth adds nodes up to ``Settings.nodes`` while the value
 rises (:func:`~decpomdp.planners.improve.grow_run`).
 """
@@ -26,7 +26,7 @@ OPEN_LOOP_ENUMERATION = 256
 
 def best_open_loop(model, discount=None, engines="auto") -> tuple:
     """The best one-node (open-loop, each agent repeating one action) policy: ``(policy, value)``;
-    every joint action up to :data:`OPEN_LOOP_ENUMERATION`, beyond that coordinate ascent.
+    every joint action up to ``OPEN_LOOP_ENUMERATION``, beyond that coordinate ascent.
 
     ``engines`` is the :class:`~decpomdp.inference.plan.EngineChoice` (or a method name) of
     the values compared.

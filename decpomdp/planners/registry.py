@@ -57,7 +57,7 @@ def _entry_points() -> dict:
     return found
 
 
-def register_planner(name: str, planner, *, replace: bool = False):
+def register_planner(name: str, planner, *, replace: bool = False) -> None:
     """Make ``planner`` available to :func:`decpomdp.solve` as ``algorithm=name``.
 
     Parameters
@@ -73,16 +73,12 @@ def register_planner(name: str, planner, *, replace: bool = False):
     replace : bool
         Allow replacing a planner registered earlier under ``name``.
 
-    Returns
-    -------
-    The planner, so that ``register_planner`` can decorate a function (``functools.partial``).
-
     Examples
     --------
     >>> import decpomdp as dp
     >>> def listen(context):
     ...     return dp.JointPolicy([dp.FSC.deterministic([0], [[0, 0]], 3)] * 2)
-    >>> _ = register_planner("always-listen", listen)
+    >>> register_planner("always-listen", listen)
     >>> round(dp.solve(dp.models.dectiger(), algorithm="always-listen", restarts=1).value, 6)
     -20.0
     >>> register_planner("em", listen)
@@ -99,7 +95,6 @@ def register_planner(name: str, planner, *, replace: bool = False):
     if name in _REGISTERED and _REGISTERED[name] is not planner and not replace:
         raise PlannerError(f"a planner {name!r} is registered already; pass replace=True to replace it")
     _REGISTERED[name] = planner
-    return planner
 
 
 def unregister_planner(name: str) -> None:

@@ -2,7 +2,7 @@
 
 ``Settings.algorithm`` names either a schedule of :data:`SCHEDULES` or a
 planner (:func:`decpomdp.planners.planner_names`), which then runs every
-restart (:class:`Every`).  The one built-in schedule, ``pipeline`` (the
+restart (:class:`~decpomdp.solver.schedules.Every`).  The one built-in schedule, ``pipeline`` (the
 default), gives restart ``k`` the planner ``SCHEDULE[k % len(SCHEDULE)]``
 (:data:`SCHEDULE_MANY` above two agents); each planner draws from restart
 ``k``'s seed, so a restart's result depends only on the settings and ``k``,
@@ -92,7 +92,7 @@ for _name in SCHEDULES:
 
 
 def schedule_for(algorithm: str):
-    """The schedule ``algorithm`` names: a built-in schedule, or :class:`Every` with the planner of
+    """The schedule ``algorithm`` names: a built-in schedule, or :class:`~decpomdp.solver.schedules.Every` with the planner of
     that name (a :class:`~decpomdp.planners.PlannerError` listing the names if there is none)."""
     if algorithm in SCHEDULES:
         return SCHEDULES[algorithm]
