@@ -136,9 +136,11 @@ def test_progress_bar_counts_restarts_on_stderr_and_keeps_messages_on_stdout(tmp
     # Messages go to stdout, written above the bar, not as progress lines.
     lines = out.splitlines()
     assert not any(re.match(r"^restart \d+ iteration", line) for line in lines)
-    finished = [re.match(r"^restart (\d): value (\S+) after .* \(max_iter\)$", line) for line in lines]
+    finished = [re.match(r"^restart (\d): value (\S+) after .* \((\S+), (\S+)\)$", line) for line in lines]
     finished = [f for f in finished if f]
     assert [int(f.group(1)) for f in finished] == [0, 1, 2]
+    assert [f.group(3) for f in finished] == [r["planner"] for r in doc["restarts"]] == ["improve", "periodic", "mealy"]
+    assert [f.group(4) for f in finished] == [r["stopped"] for r in doc["restarts"]]
     assert [float(f.group(2)) for f in finished] == pytest.approx([r["value"] for r in doc["runs"]], rel=1e-9)
     assert lines[-1].startswith(f"best value {doc['value']:.10g}, policy written to")
 
