@@ -11,6 +11,8 @@ at module level: an import inside a function would hide a cycle.
 """
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import networkx as nx
@@ -19,7 +21,7 @@ import pytest
 import decpomdp as dp
 
 PACKAGE = Path(dp.__file__).resolve().parent
-LAYERS = {"files": 0, "dbn": 0, "models": 1, "controllers": 2, "inference": 3, "runs": 3, "em": 4, "planners": 5,
+LAYERS = {"files": 0, "lazy": 0, "dbn": 0, "models": 1, "controllers": 2, "inference": 3, "runs": 3, "em": 4, "planners": 5,
           "solver": 6, "cli": 7, "plot": 7, "draw": 7}
 ROOT_LAYER = 8
 
@@ -71,6 +73,47 @@ def graph() -> nx.DiGraph:
             if target != name:
                 g.add_edge(name, target, line=line, top=top)
     return g
+
+
+def third_party_imports(path: Path):
+    """``(top-level package, line, at module level)`` for every import of another package in ``path``."""
+    tree = ast.parse(path.read_text())
+    top = {id(node) for node in tree.body}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names = [node.module]
+        else:
+            continue
+        for name in names:
+            yield name.split(".")[0], node.lineno, id(node) in top
+
+
+def test_heavy_packages_load_only_when_used():
+    """scipy and networkx only through decpomdp.lazy.lazy_module; the optional extras only inside
+    the functions that use them (their ImportError names the extra)."""
+    from decpomdp.lazy import HEAVY, OPTIONAL
+
+    wrong = []
+    for path in PACKAGE.rglob("*.py"):
+        for package, line, top in third_party_imports(path):
+            where = f"{path.relative_to(PACKAGE.parent)}:{line}"
+            if package in HEAVY:
+                wrong.append(f"{where} imports {package} (use lazy_module)")
+            elif package in OPTIONAL and top:
+                wrong.append(f"{where} imports the optional {package} at module level")
+    assert not wrong, "; ".join(wrong)
+
+
+@pytest.mark.parametrize("module", ["decpomdp", "decpomdp.cli"])
+def test_importing_the_package_loads_none_of_the_heavy_packages(module):
+    from decpomdp.lazy import HEAVY, OPTIONAL
+
+    code = f"import sys, {module}; print(sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY + OPTIONAL!r})))"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]", f"import {module} loaded {done.stdout.strip()}"
 
 
 def test_every_module_is_in_a_layer():

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 from typing import Iterable, Mapping
 
-import networkx as nx
 import numpy as np
 import opt_einsum as oe
 
 from .variables import Variable, base_name
+from ..lazy import lazy_module
+
+nx = lazy_module("networkx")
 
 #: Tolerance used when checking that conditional distributions sum to one.
 SUM_TOLERANCE = 1e-9

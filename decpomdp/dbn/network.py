@@ -5,10 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping
 
-import networkx as nx
 
 from .factors import Factor
 from .variables import Variable, base_name, is_next, next_name
+from ..lazy import lazy_module
+
+nx = lazy_module("networkx")
 
 
 class NetworkError(ValueError):

@@ -30,14 +30,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
-from scipy.linalg.lapack import dgetrf, dgetrs
 
 from ..dbn import Contraction, Slot
 from ..files import check_memory
 from ..models import joint_tables
 from ..models.cache import per_model
+from ..lazy import lazy_module
+
+sp = lazy_module("scipy.sparse")
+spla = lazy_module("scipy.sparse.linalg")
+lapack = lazy_module("scipy.linalg.lapack")
 
 #: Largest dense joint table flattened to find the kernel's entries.
 MAX_JOINT_ENTRIES = 2e7
@@ -296,10 +298,10 @@ class CoarseStates:
             # scipy.linalg wrappers' checks cost more than its arithmetic.
             coarse = np.eye(S, order="F")
             coarse[rows, matrix.indices] -= sums  # (s, s') pairs are unique
-            lu, piv, info = dgetrf(coarse, overwrite_a=1)
+            lu, piv, info = lapack.dgetrf(coarse, overwrite_a=1)
             if info != 0:  # cannot happen for gamma < 1 (diagonally dominant)
                 raise np.linalg.LinAlgError(f"coarse chain matrix is singular (LAPACK info {info})")
-            self._solve = lambda c, trans: dgetrs(lu, piv, c, trans=trans)[0]
+            self._solve = lambda c, trans: lapack.dgetrs(lu, piv, c, trans=trans)[0]
         else:
             coarse = sp.identity(S, format="csc") - sp.csc_matrix((sums, (rows, matrix.indices)), shape=(S, S))
             lu = spla.splu(coarse)

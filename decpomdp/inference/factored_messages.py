@@ -45,11 +45,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from ..dbn import Contraction, Factor, Gradient, Slot, align, base_name, is_next, next_name
 from .linear import SolveError
 from .scale import reward_ranges
+from ..lazy import lazy_module
+
+spla = lazy_module("scipy.sparse.linalg")
 
 #: The forward series stops when its neglected tail weight ``gamma^(t+1)``
 #: falls below this (the tail is then filled with the last marginals) ...

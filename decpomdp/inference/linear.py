@@ -38,11 +38,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
-from scipy.linalg import lu_factor, lu_solve
 
 from .scale import EvaluationError
+from ..lazy import lazy_module
+
+sp = lazy_module("scipy.sparse")
+spla = lazy_module("scipy.sparse.linalg")
+scipy_linalg = lazy_module("scipy.linalg")
 
 #: Accuracy of an exact evaluation (relative error of V, maximum norm).
 VALUE_TOL = 1e-12
@@ -264,7 +266,7 @@ class DiscountedSystem:
                 self._factors = ("sparse", lu)
             else:
                 A = np.eye(n) - self.gamma * np.asarray(P).reshape(n, n)
-                self._factors = ("dense", A) if n < LU_MIN_SIZE else ("lu", lu_factor(A, check_finite=False))
+                self._factors = ("dense", A) if n < LU_MIN_SIZE else ("lu", scipy_linalg.lu_factor(A, check_finite=False))
         kind, f = self._factors
 
         def solve(rhs):
@@ -272,7 +274,7 @@ class DiscountedSystem:
                 return f.solve(rhs, trans="T" if transpose else "N")
             if kind == "dense":
                 return np.linalg.solve(f.T if transpose else f, rhs)
-            return lu_solve(f, rhs, trans=1 if transpose else 0, check_finite=False)
+            return scipy_linalg.lu_solve(f, rhs, trans=1 if transpose else 0, check_finite=False)
 
         return solve(b.reshape(-1)).reshape(self.shape), 1
 

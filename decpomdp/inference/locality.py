@@ -26,12 +26,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import networkx as nx
 
 from ..controllers import JointPolicy
 from ..dbn import Factor, Variable, base_name
 from ..models import Agent, DecPOMDP
 from ..models.cache import per_model
+from ..lazy import lazy_module
+
+nx = lazy_module("networkx")
 
 
 @dataclass(frozen=True)

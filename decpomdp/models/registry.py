@@ -11,12 +11,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import networkx as nx
 
 from .builtins import (LAYOUTS, broadcast_channel, chain, dectiger, firefighting, grid, layout, meeting_grid,
                        random_coupled, random_layout, random_ndpomdp, recycling_robots, recycling_team, sensor_network)
 from .io import load
 from .model import DecPOMDP, ModelError
+from ..lazy import lazy_module
+
+nx = lazy_module("networkx")
 
 
 @dataclass(frozen=True)

@@ -18,11 +18,13 @@ from __future__ import annotations
 
 import numbers
 
-import networkx as nx
 import numpy as np
 
 from ...dbn import Factor, Variable
 from ..model import Agent, DecPOMDP
+from ...lazy import lazy_module
+
+nx = lazy_module("networkx")
 
 
 def _per_agent(value, n: int, what: str) -> list:

@@ -55,11 +55,13 @@ from __future__ import annotations
 
 from typing import Sequence
 
-import networkx as nx
 import numpy as np
 
 from ...dbn import Factor, Variable, base_name
 from ..model import Agent, DecPOMDP
+from ...lazy import lazy_module
+
+nx = lazy_module("networkx")
 
 NO_TARGET, TARGET = 0, 1
 OBSERVATIONS = ("no-target", "target")
