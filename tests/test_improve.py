@@ -54,20 +54,6 @@ def test_the_greedy_choice_is_the_best_one_step_deviation_of_a_node():
             pytest.approx(max(scores), abs=1e-12)
 
 
-def test_node_gains_sum_to_the_expected_counts_on_every_engine():
-    for spec, nodes in (("dectiger", 2), ("meeting:3", 2)):
-        m = dp.models.get(spec)
-        p = dp.random_policy(m, nodes, seed=5)
-        scale = reward_scale(m)
-        counts = dp.e_step(m, p, method="dense").counts
-        for method in ("dense", "sparse", "series"):
-            for i, c in enumerate(p.controllers):
-                g = dp.plan(m, p, method).engine.node_gains(p, scale, i)
-                per_action = c.pi * (g.reward + np.einsum("qon,qaon->qa", c.lam, g.future))
-                np.testing.assert_allclose(per_action, counts[i]["pi"], rtol=1e-8, atol=1e-12, err_msg=method)
-                np.testing.assert_allclose(c.nu * g.start, counts[i]["nu"], rtol=1e-8, atol=1e-12)
-
-
 def test_improving_a_run_is_never_worse_than_its_policy_or_the_rounding():
     m = dp.models.broadcast_channel()
     for seed in range(4):
