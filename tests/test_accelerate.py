@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 import decpomdp as dp
 from decpomdp.solver import Settings, load_checkpoint, resume, solve
 from decpomdp.em import m_step, run_em
-from decpomdp.em.accelerate import project
-from decpomdp.inference import plan, reward_scale
+from decpomdp.em.accelerate import project, squarem
+from decpomdp.inference import EStep, plan, reward_scale
 from builders import random_flat_model as random_model, factored_node_controller
 
 
@@ -132,3 +132,50 @@ def test_the_accelerator_is_a_setting_with_its_choices():
         Settings(accelerate="fast")
     old = Settings.from_dict({k: v for k, v in Settings(accelerate="squarem").to_dict().items() if k != "accelerate"})
     assert old.accelerate == "none"  # files from before acceleration ran plain EM
+
+
+class ScriptedIteration:
+    """An :class:`~decpomdp.em.accelerate.Iteration` whose E-steps give scripted likelihoods:
+    ``likelihoods[k]`` for the k-th policy of ``policies`` (the EM path p0 -> p1 -> p2 -> ...),
+    ``candidate`` for any other policy (SQUAREM's extrapolated point)."""
+
+    def __init__(self, policies, likelihoods, candidate):
+        self.policies, self.likelihoods, self.candidate = policies, likelihoods, candidate
+        self.e_steps = self.m_steps = 0
+        self.floor = 0.0
+
+    def _index(self, policy):
+        return next((k for k, p in enumerate(self.policies) if p is policy), None)
+
+    def e(self, policy):
+        self.e_steps += 1
+        k = self._index(policy)
+        return EStep((), self.likelihoods[k] if k is not None else self.candidate, 0.0)
+
+    def m(self, policy, estep):
+        self.m_steps += 1
+        k = self._index(policy)
+        return self.policies[k + 1] if k is not None else self.policies[-1]
+
+
+@pytest.mark.parametrize("candidate,accepted", [
+    (0.30, False),  # between the first two iterates: above L(theta0), below L(theta1) -> rejected
+    (0.49, False),  # just below L(theta1)
+    (0.50, True),   # equal to L(theta1): accepted (the history stays monotone)
+    (0.70, True),   # above every iterate
+])
+def test_squarem_accepts_an_extrapolated_point_only_at_or_above_the_first_em_iterate(candidate, accepted):
+    """SQUAREM's rule: from theta0, EM gives theta1, theta2; the extrapolated point is kept only if
+    its likelihood is at least L(theta1).  Comparing with L(theta0) instead would keep 0.30."""
+    m = dp.models.dectiger()
+    path = [dp.random_policy(m, 2, seed=k) for k in range(4)]  # distinct, so r and v are not 0
+    em = ScriptedIteration(path, [0.10, 0.50, 0.60, 0.65], candidate)
+    step = squarem(em, path[0], budget=10, state={"step_max": 4.0})
+    kept = [estep.likelihood for _, estep, _, _ in step.accepted]
+    if accepted:
+        assert kept == [0.10, 0.50, candidate] and step.next is path[-1]  # M(E(candidate))
+        assert step.state["step_max"] in (4.0, 16.0)
+    else:
+        assert kept == [0.10, 0.50] and step.next is path[2]  # the plain EM point theta2
+        assert step.state["step_max"] == 1.0  # the maximal step shrinks (4 / 4)
+    assert all(b >= a for a, b in zip(kept, kept[1:]))

@@ -258,3 +258,34 @@ def test_box_pushing_start(problems):
     r = mbdp_search(m, layers=3, width=1, rounds=0, seed=0)
     assert r.value == pytest.approx(dp.evaluate(m, r.policy), abs=1e-7)
     assert r.value > 90.0  # plain EM's best of 10 restarts is 59.85 (benchmarks/results/paper.md)
+
+
+@pytest.mark.parametrize("spec,layers,width", [("dectiger", 3, 3), ("broadcast", 3, 2), ("meeting", 2, 2)])
+def test_the_loop_closes_on_the_best_children_by_brute_force(spec, layers, width):
+    """MBDP closes the loop from each belief point its last layer was chosen at: for the joint action
+    kept there, the children (a layer-0 node per agent and observation) that are best with layer 0's
+    tree values as the continuation.  Every children map is enumerated here and valued directly."""
+    from decpomdp.models import joint_tables
+
+    m = dp.models.get(spec).with_discount(0.9)
+    r = mbdp_search(m, layers, width, rounds=0, seed=0)
+    b0, T, O, R = joint_tables(m)
+    gamma = m.discount
+    V0 = r.trees[-1].values  # horizon-H trees: the controller's layer 0, (W,)*N + (S,)
+    n = m.n_agents
+    Obs = [a.observation.size for a in m.agents]
+    joint_obs = list(itertools.product(*(range(o) for o in Obs)))
+    per_agent = [list(itertools.product(range(width), repeat=o)) for o in Obs]
+    assert r.loop
+    for belief, ja, children in r.loop:
+        def value(maps):
+            cont = np.array([[V0[tuple(maps[i][o[i]] for i in range(n))][s2] for o in joint_obs]
+                             for s2 in range(b0.size)])  # (S', JO)
+            return float(belief @ (R[:, ja] + gamma * np.einsum("sx,xo,xo->s", T[:, ja, :], O[ja], cont)))
+        values = [value(maps) for maps in itertools.product(*per_agent)]
+        chosen = value([tuple(int(x) for x in c) for c in children])
+        assert chosen == pytest.approx(max(values), abs=1e-10)
+    last = r.layers[-1].successors
+    for _, _, children in r.loop:
+        for i in range(n):
+            assert any(np.array_equal(row, children[i]) for row in last[i])  # the controller uses them

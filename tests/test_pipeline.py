@@ -267,3 +267,29 @@ def test_a_time_limit_without_restarts_restarts_until_the_time_is_up(tmp_path, c
     doc = json.loads(out.read_text())
     assert len(doc["restarts"]) > 10 and TIME_LIMIT_RESTARTS > len(doc["restarts"])
     assert doc["value"] == pytest.approx(dp.evaluate(m, dp.JointPolicy.load(out)), abs=1e-9)
+
+
+def test_the_periodic_start_keeps_the_mbdp_controller_when_em_from_it_ends_lower(monkeypatch):
+    """Forced: EM from the MBDP start ends below the MBDP controller.  The restart's result is then
+    the MBDP controller itself, reported with decpomdp evaluate's value (the search's own, to its
+    tolerance), and its history still shows the EM that ran."""
+    m = dp.models.dectiger().with_discount(0.9)
+    worse = dp.JointPolicy([FSC.deterministic([1], [[0, 0]], 3)] * 2)  # both open the left door blindly
+    worse_value = dp.evaluate(m, worse)
+    scale = dp.inference.reward_scale(m)
+
+    def em_ending_lower(context, start):
+        record = dp.runs.Record(0, scale.likelihood(worse_value), worse_value, 0.0, 1, 0)
+        context.report(record, worse)
+        return RunResult(policy=worse, value=worse_value, likelihood=record.likelihood, history=[record],
+                         stopped="max_iter")
+
+    monkeypatch.setattr(periodic_module, "em_run", em_ending_lower)
+    monkeypatch.setattr(periodic_module, "improve_run", lambda context, run: run)
+    r = run_restart(m, 1, None, Settings())  # the pipeline's restart 1: periodic 3 x 3
+    search = mbdp_search(m, 3, 3, seed=np.random.default_rng(dp.solver.restart_seed(0, 1)), rounds=4)
+    assert search.value > worse_value + 1
+    assert r.planner == "periodic" and [h.phase for h in r.history] == ["mbdp", "em"]
+    assert r.value == search.value == pytest.approx(dp.evaluate(m, r.policy), abs=1e-9)
+    assert r.value == pytest.approx(reference_value(m, r.policy), abs=1e-9)
+    assert all(np.array_equal(a.lam, b.lam) for a, b in zip(r.policy.controllers, search.policy.controllers))

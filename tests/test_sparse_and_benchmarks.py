@@ -230,3 +230,22 @@ def test_the_plan_says_why_a_non_moore_controller_cannot_use_the_sparse_engine()
         "pi": dp.Factor(np.full((2, 2, 3), 1 / 3), ["n", "o'", "a"], children=["a"]), "lam": c.step["lam"]})
     with pytest.raises(dp.EngineError, match="not a Moore controller: action table 'pi' depends on"):
         dp.plan(m, dp.JointPolicy([mealy, c]), "sparse")
+
+
+def test_the_bilinear_likelihood_corrects_the_krylov_solves_error_with_the_right_sign_and_size(problems):
+    """The sparse engine's likelihood ``(1-g)(s0 . x_b + x_a . (r - A x_b))`` against the dense
+    engine's exact one, with the solves loosened to 1e-2: the plain term ``(1-g) s0 . x_b`` is off
+    by the solve's error, the correction has that error's sign and size, and what is left is about
+    the product of the two solves' errors."""
+    m = dp.load(problems / "boxPushingUAI07.dpomdp", discount=0.9)
+    policy = dp.random_policy(m, 2, seed=1)
+    scale = reward_scale(m)
+    exact = dp.e_step(m, policy, method="dense").likelihood
+    engine = dp.plan(m, policy, "sparse").engine
+    tables, alpha, beta, likelihood, _ = engine.messages(policy, scale, tol=1e-2)
+    plain = float(np.sum(engine.network.initial_table(tables) * beta))
+    correction = likelihood - plain
+    assert abs(plain - exact) > 1e-9  # the loose solve leaves a visible error ...
+    assert np.sign(correction) == np.sign(exact - plain)  # ... which the correction moves towards
+    assert abs(correction - (exact - plain)) < abs(exact - plain) / 100  # and nearly cancels
+    assert abs(likelihood - exact) < 1e-8

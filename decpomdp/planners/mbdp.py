@@ -128,6 +128,13 @@ class MbdpResult:
     history : tuple of float
         The exact value after closing the loop and after each round.
     seconds : float
+    loop : tuple of (numpy.ndarray, int, tuple)
+        How the returned controller's last layer closes its loop: for each
+        belief point it does so at, ``(belief, joint action, children)``,
+        ``children[i][o]`` the layer-0 node agent ``i`` moves to on
+        observation ``o``: the best children at that belief for that joint
+        action, layer 0's tree values (``trees`` at horizon ``H``, or the
+        round's periodic values) as the continuation.
     """
 
     policy: JointPolicy
@@ -138,6 +145,7 @@ class MbdpResult:
     start: tuple
     history: tuple
     seconds: float
+    loop: tuple = ()
 
 
 def _count(value, name: str, minimum: int = 1) -> int:
@@ -473,7 +481,8 @@ def _rewire(flat, backup: _Backup, beliefs, layer_actions, layer_successors, ori
             if (p, ja) not in solved:
                 solved[(p, ja)] = backup.best(beliefs[p], actions=[ja])[0][2]
             succ[i][k] = solved[(p, ja)][i]
-    return tuple(layer_actions), tuple(succ)
+    loop = tuple((beliefs[p], int(ja), tuple(np.array(m) for m in maps)) for (p, ja), maps in solved.items())
+    return tuple(layer_actions), tuple(succ), loop
 
 
 class _Periodic:
@@ -605,18 +614,18 @@ def mbdp_search(model, layers: int, width: int, *, horizon: int | None = None, b
     succ = [trees[H - 1 - m].successors for m in range(M)]
     last = H - M + 1
     beliefs, origin = beliefs_at[last]
-    acts[M - 1], succ[M - 1] = _rewire(flat, _Backup(flat, trees[H - 1].values, rng, max_maps), beliefs,
-                                       acts[M - 1], succ[M - 1], origin)
+    acts[M - 1], succ[M - 1], loop = _rewire(flat, _Backup(flat, trees[H - 1].values, rng, max_maps), beliefs,
+                                             acts[M - 1], succ[M - 1], origin)
     V = _Periodic(flat, acts, succ).values()
     start, value = _start(flat, V[0])
-    best = (value, list(acts), list(succ), list(V), start)
+    best = (value, list(acts), list(succ), list(V), start, loop)
     history = [value]
 
     for _ in range(rounds):
         if clock is not None and clock.late():
             break
         # Each round starts from the best controller so far (a failed round is a new try).
-        _, acts, succ, V, start = best
+        _, acts, succ, V, start, _ = best
         acts, succ, V = list(acts), list(succ), list(V)
         controller = (tuple(acts), tuple(succ), start, M) if "policy" in heuristics else None
         for m in reversed(range(M)):
@@ -628,15 +637,15 @@ def mbdp_search(model, layers: int, width: int, *, horizon: int | None = None, b
             if m == M - 1:
                 last_beliefs, last_origin = beliefs, origin
         # Layer 0 changed under the last layer's successors: close the loop again.
-        acts[M - 1], succ[M - 1] = _rewire(flat, _Backup(flat, V[0], rng, max_maps), last_beliefs,
-                                           acts[M - 1], succ[M - 1], last_origin)
+        acts[M - 1], succ[M - 1], loop = _rewire(flat, _Backup(flat, V[0], rng, max_maps), last_beliefs,
+                                                 acts[M - 1], succ[M - 1], last_origin)
         V = _Periodic(flat, acts, succ).values(V)
         start, value = _start(flat, V[0])
         history.append(value)
         if value > best[0]:
-            best = (value, list(acts), list(succ), list(V), start)
+            best = (value, list(acts), list(succ), list(V), start, loop)
 
-    value, acts, succ, V, start = best
+    value, acts, succ, V, start, loop = best
     policy = JointPolicy([
         periodic_from_choices(np.stack([acts[m][i] for m in range(M)]), np.stack([succ[m][i] for m in range(M)]),
                               flat.A[i], start=start[i], epsilon=float(epsilon))
@@ -644,7 +653,7 @@ def mbdp_search(model, layers: int, width: int, *, horizon: int | None = None, b
     ])
     layers_out = tuple(TreeLayer(tuple(acts[m]), tuple(succ[m]), V[m]) for m in range(M))
     return MbdpResult(policy, float(value), float(finite_value), tuple(trees), layers_out, start, tuple(history),
-                      time.perf_counter() - t0)
+                      time.perf_counter() - t0, loop)
 
 
 def mbdp_start(model, layers: int, width: int, **options) -> JointPolicy:
