@@ -55,6 +55,15 @@ class LazyModule:
     def __getattr__(self, attribute: str):
         return getattr(self._load(), attribute)
 
+    def __setattr__(self, attribute: str, value) -> None:
+        if attribute in LazyModule.__slots__:
+            object.__setattr__(self, attribute, value)
+        else:  # onto the module itself (what a test's monkeypatch means)
+            setattr(self._load(), attribute, value)
+
+    def __delattr__(self, attribute: str) -> None:
+        delattr(self._load(), attribute)
+
     def __dir__(self):
         return dir(self._load())
 

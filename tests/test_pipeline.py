@@ -293,3 +293,20 @@ def test_the_periodic_start_keeps_the_mbdp_controller_when_em_from_it_ends_lower
     assert r.value == search.value == pytest.approx(dp.evaluate(m, r.policy), abs=1e-9)
     assert r.value == pytest.approx(reference_value(m, r.policy), abs=1e-9)
     assert all(np.array_equal(a.lam, b.lam) for a, b in zip(r.policy.controllers, search.policy.controllers))
+
+
+def test_a_periodic_restart_cut_inside_its_em_keeps_the_better_of_its_start_and_em_so_far():
+    """Ctrl-C at the first EM record after the MBDP start: EM from the smoothed start begins below
+    the start's value, so the restart's result is the MBDP controller, with evaluate's value."""
+    m = dp.models.dectiger().with_discount(0.9)
+    seen = []
+
+    def ctrl_c_in_em(record, policy):
+        seen.append(record)
+        if record.phase == "em":
+            raise KeyboardInterrupt
+
+    r = run_restart(m, 1, None, Settings(max_iter=300), callback=ctrl_c_in_em)
+    assert [h.phase for h in seen] == ["mbdp", "em"] and seen[1].value < seen[0].value
+    assert r.interrupted and r.stopped == "interrupted" and r.state is not None  # a resume continues EM
+    assert r.value == seen[0].value == pytest.approx(dp.evaluate(m, r.policy), abs=1e-9)
