@@ -53,6 +53,7 @@ import numpy as np
 from ..controllers import JointPolicy, periodic_from_choices
 from ..files import check_memory
 from ..models import joint_tables
+from ..inference.bounds import mdp_action_values
 from ..inference.scale import discount_of
 
 #: Enumerate the children maps of all agents but one exactly up to this many combinations.
@@ -186,17 +187,8 @@ class _Flat:
 
 # -- the MDP heuristic --------------------------------------------------------------------------------------------
 def _mdp_q(flat: _Flat) -> np.ndarray:
-    """The joint MDP's optimal action values ``Q(s, a)`` (discounted value iteration)."""
-    V = np.zeros(flat.S)
-    span = float(flat.R.max() - flat.R.min()) or 1.0
-    for _ in range(10000):
-        Qv = flat.R + flat.gamma * (flat.Tt @ V).T
-        new = Qv.max(axis=1)
-        if np.abs(new - V).max() <= 1e-10 * span:
-            V = new
-            break
-        V = new
-    return flat.R + flat.gamma * (flat.Tt @ V).T
+    """The joint MDP's optimal action values ``Q(s, a)`` (the QMDP and MDP heuristics' values)."""
+    return mdp_action_values(flat.R, flat.Tt, flat.gamma)[0]
 
 
 # -- belief points ------------------------------------------------------------------------------------------------
