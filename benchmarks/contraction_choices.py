@@ -9,21 +9,23 @@
 * ``I - gamma P`` factorised once (scipy LU) for both message systems against
   two ``numpy.linalg.solve`` calls (:data:`decpomdp.inference.linear.LU_MIN_SIZE`).
 
+The two ways of each comparison run side by side (:func:`harness.side_by_side`:
+``--rounds`` rounds of ``--repeats`` calls each, after a warm-up); the tables
+give median wall microseconds per call and the ratio of the first to the
+second.  The executor and the policy network's compiled operands
+(:func:`decpomdp.inference.compile_network`) are this benchmark's subject, so
+it builds contractions from them directly.
+
 Usage::
 
-    python benchmarks/contraction_choices.py [--repeats 200]
+    python benchmarks/contraction_choices.py [--repeats 40] [--rounds 5] [--out DIR] [--quick]
 """
 
 from __future__ import annotations
 
-import os
+import harness  # first: one BLAS thread unless set, before numpy is imported
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import argparse  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
+import sys  # noqa: E402
 
 import numpy as np  # noqa: E402
 import opt_einsum as oe  # noqa: E402
@@ -31,23 +33,20 @@ from scipy.linalg import lu_factor, lu_solve  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
 from decpomdp.dbn import Contraction, Slot, SymbolMap  # noqa: E402
-from decpomdp.inference.policy_network import compile_network  # noqa: E402
+from decpomdp.inference import compile_network  # noqa: E402
 
 
-def per_call(fn, repeats: int) -> float:
-    """Median seconds of ``fn()`` over ``repeats`` calls (after one warm-up)."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+def pair(first, second, names, repeats: int, rounds: int) -> dict:
+    """The two callables side by side: median wall and CPU seconds of each, and the ratio first / second."""
+    t = harness.side_by_side({names[0]: first, names[1]: second}, repeats, rounds, baseline=names[1])
+    a, b = t[names[0]], t[names[1]]
+    return {names[0]: a.median_wall, names[1]: b.median_wall, f"{names[0]} cpu": a.median_cpu,
+            f"{names[1]} cpu": b.median_cpu, "ratio": a.ratio_wall, "calls": len(a.wall)}
 
 
-def executor(repeats: int) -> None:
-    print("Contraction executor against opt_einsum's expression, microseconds per call")
-    print(f"{'contraction':34s} {'direct':>8s} {'opt_einsum':>11s}")
+def executor(repeats: int, rounds: int) -> tuple:
+    table = harness.Table(["contraction", "direct us", "opt_einsum us", "direct / opt_einsum"],
+                          title="Contraction executor against opt_einsum's expression (median wall per call)")
     rng = np.random.default_rng(0)
     x = Slot(["i", "j"], (3, 4))
     y = Slot(["j", "k"], (4, 5))
@@ -59,17 +58,22 @@ def executor(repeats: int) -> None:
         operands = list(m.transitions) + list(m.observations) + net.step_slots + [
             Slot(net.next_inds, net.shape, "V'")]
         cases.append((name, operands, net.state_inds, net.step_tables(pol) + [rng.random(net.shape)]))
+    rows = []
     for name, operands, output, arrays in cases:
         fast = Contraction(operands, output)
         slow = Contraction(operands, output, engine="opt_einsum")
-        print(f"{name:34s} {per_call(lambda: fast(*arrays), repeats) * 1e6:8.1f} "
-              f"{per_call(lambda: slow(*arrays), repeats) * 1e6:11.1f}")
+        r = pair(lambda: fast(*arrays), lambda: slow(*arrays), ("direct", "opt_einsum"), repeats, rounds)
+        rows.append({"contraction": name, **r})
+        table.add(name, f"{r['direct'] * 1e6:.1f}", f"{r['opt_einsum'] * 1e6:.1f}", f"{r['ratio']:.2f}")
+    return rows, table
 
 
-def planning() -> None:
-    print("\npath optimisers on the transition term of the expected counts of N-agent Dec-Tiger")
-    print(f"{'agents':>6s} {'operands':>8s} {'dp s':>8s} {'dp cost':>12s} {'greedy-128 s':>13s} {'greedy cost':>12s}")
-    for n in (2, 3, 4, 5, 7):
+def planning(agents) -> tuple:
+    table = harness.Table(["agents", "operands", "dp s", "dp cost", "greedy-128 s", "greedy cost"],
+                          title="Path optimisers on the transition term of the expected counts of N-agent "
+                                "Dec-Tiger (wall seconds of one planning)")
+    rows = []
+    for n in agents:
         m = dp.models.dectiger(n)
         pol = dp.random_policy(m, nodes=2, seed=0)
         net = compile_network(m, pol)
@@ -78,35 +82,42 @@ def planning() -> None:
         symbols = SymbolMap()
         equation = ",".join(symbols.term(op.inds) for op in operands) + "->"
         shapes = [op.shape for op in operands]
-        row = [f"{n:6d} {len(operands):8d}"]
+        row = {"agents": n, "operands": len(operands)}
+        cells = [n, len(operands)]
         for optimize in ("dp", "random-greedy-128"):
             if optimize == "dp" and len(operands) > 16:
-                row.append(f"{'(skipped)':>8s} {'':>12s}")
+                cells += ["(skipped)", ""]
                 continue
-            t = time.perf_counter()
-            _, info = oe.contract_path(equation, *shapes, shapes=True, optimize=optimize)
-            seconds = time.perf_counter() - t
-            row.append(f"{seconds:8.3f} {float(info.opt_cost):12.4g}" if optimize == "dp" else
-                       f"{seconds:13.3f} {float(info.opt_cost):12.4g}")
-        print(" ".join(row), flush=True)
+            t = harness.timed(oe.contract_path, equation, *shapes, shapes=True, optimize=optimize)
+            info = t.value[1]
+            row[optimize] = {"wall": t.wall, "cpu": t.cpu, "cost": float(info.opt_cost)}
+            cells += [f"{t.wall:.3f}", f"{float(info.opt_cost):.4g}"]
+        rows.append(row)
+        table.add(*cells)
+    return rows, table
 
 
-def blas(repeats: int) -> None:
-    print("\na matrix product (n x n) . (n x n): einsum against tensordot, microseconds per call")
-    print(f"{'n':>5s} {'entries':>9s} {'einsum':>9s} {'tensordot':>10s}")
+def blas(sizes, repeats: int, rounds: int) -> tuple:
+    table = harness.Table(["n", "entries", "einsum us", "tensordot us", "einsum / tensordot"],
+                          title="A matrix product (n x n) . (n x n): einsum against tensordot (median wall per call)")
     rng = np.random.default_rng(1)
-    for n in (4, 8, 16, 25, 32, 64, 128):
+    rows = []
+    for n in sizes:
         a, b = rng.random((n, n)), rng.random((n, n))
-        e = per_call(lambda: np.einsum("ij,jk->ik", a, b), repeats)
-        t = per_call(lambda: np.tensordot(a, b, ((1,), (0,))), repeats)
-        print(f"{n:5d} {n ** 3:9d} {e * 1e6:9.1f} {t * 1e6:10.1f}")
+        r = pair(lambda: np.einsum("ij,jk->ik", a, b), lambda: np.tensordot(a, b, ((1,), (0,))),
+                 ("einsum", "tensordot"), repeats, rounds)
+        rows.append({"n": n, "entries": n ** 3, **r})
+        table.add(n, n ** 3, f"{r['einsum'] * 1e6:.1f}", f"{r['tensordot'] * 1e6:.1f}", f"{r['ratio']:.2f}")
+    return rows, table
 
 
-def dense_solves(repeats: int) -> None:
-    print("\nboth message systems of an n x n chain: one LU against two numpy.linalg.solve, microseconds")
-    print(f"{'n':>5s} {'one LU':>8s} {'two solves':>11s}")
+def dense_solves(sizes, repeats: int, rounds: int) -> tuple:
+    table = harness.Table(["n", "one LU us", "two solves us", "one LU / two solves"],
+                          title="Both message systems of an n x n chain: one LU against two numpy.linalg.solve "
+                                "(median wall per call)")
     rng = np.random.default_rng(2)
-    for n in (8, 16, 36, 64, 144, 400):
+    rows = []
+    for n in sizes:
         P = rng.dirichlet(np.ones(n), size=n)
         A = np.eye(n) - 0.9 * P
         b, c = rng.random(n), rng.random(n)
@@ -120,18 +131,34 @@ def dense_solves(repeats: int) -> None:
             np.linalg.solve(A, b)
             np.linalg.solve(A.T, c)
 
-        print(f"{n:5d} {per_call(lu, repeats) * 1e6:8.1f} {per_call(two, repeats) * 1e6:11.1f}")
+        r = pair(lu, two, ("one LU", "two solves"), repeats, rounds)
+        rows.append({"n": n, **r})
+        table.add(n, f"{r['one LU'] * 1e6:.1f}", f"{r['two solves'] * 1e6:.1f}", f"{r['ratio']:.2f}")
+    return rows, table
 
 
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=200)
-    args = parser.parse_args(argv)
-    executor(args.repeats)
-    planning()
-    blas(args.repeats)
-    dense_solves(max(args.repeats // 10, 5))
+def main(argv=None) -> int:
+    parser = harness.parser(__doc__, repeats=40, rounds=5, quick="fewer calls and sizes")
+    args = harness.parse_args(parser, argv)
+    quick = args.quick
+    if quick:
+        args.repeats, args.rounds = 5, 2
+    figures, tables = {}, []
+    for key, (rows, table) in (
+            ("executor", executor(args.repeats, args.rounds)),
+            ("planning", planning((2, 3) if quick else (2, 3, 4, 5, 7))),
+            ("blas", blas((4, 32) if quick else (4, 8, 16, 25, 32, 64, 128), args.repeats, args.rounds)),
+            ("dense solves", dense_solves((8, 64) if quick else (8, 16, 36, 64, 144, 400),
+                                          max(args.repeats // 10, 5), args.rounds))):
+        figures[key] = rows
+        tables.append(table.markdown().replace("# ", "## ", 1))
+        print()
+    if args.out:
+        text = "# The contraction executor's and the dense solves' thresholds\n\n" + "\n\n".join(tables)
+        for path in harness.write_results("contraction_choices", figures, text, args.out, args.argv):
+            print(f"wrote {path}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

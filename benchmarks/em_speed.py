@@ -2,61 +2,58 @@
 
 For each benchmark and controller size (nodes per agent) a random joint
 policy (seed 0) is built; both algorithms are warmed once, then timed on the
-same policy, median over repeats:
+same policy, side by side (below):
 
 * ours: :func:`decpomdp.em.em_iteration` (E-step messages and counts, M-step),
   on the engine :func:`decpomdp.inference.plan` chooses for that model and
   policy -- ``dense`` (one LU factorisation), ``series`` (message
   propagation) or ``sparse`` (the joint chain as a block-sparse matrix over
-  reachable state pairs, GMRES preconditioned by the chain averaged over
-  nodes);
+  reachable state pairs, preconditioned Krylov solves of
+  :mod:`decpomdp.inference.linear`);
 * reference: :func:`decpomdp.em.paper.paper_em_iteration` with
   ``steps=150``: the explicit joint Markov chain of the paper's equation (1)
   as a dense (nodes x states) matrix, built with ``numpy.einsum`` every
   iteration, 150 matrix-vector products each way for the messages, one einsum
   per parameter update.  Its flat tables are built once, outside the timing.
 
-The cost of our iteration depends on the policy (the sparse path's GMRES
-needs about twice the steps once controllers are nearly deterministic), so
+The cost of our iteration depends on the policy (the sparse path's Krylov
+solves need about twice the steps once controllers are nearly deterministic), so
 ``--run K`` adds a second table: the mean time per iteration over a whole
 ``run_em`` of K iterations from the same start, split into its first and last
 halves, beside the same reference (whose cost does not depend on the policy).
 
+The two run side by side (:func:`harness.side_by_side`): ``--rounds`` rounds,
+each timing ``--repeats`` calls of ours and then of the reference, so machine
+noise hits both alike; the table gives median wall milliseconds and the
+speed-up (reference / ours); the JSON has the CPU times too.  The reference
+(:mod:`decpomdp.em.paper`) is this benchmark's subject, so it is imported
+directly; our iteration is the public :func:`decpomdp.em.em_iteration`.
+
 Usage::
 
-    python benchmarks/em_speed.py [--nodes 2 3] [--repeats 9] [--models dectiger mars ...] [--run 3000]
+    python benchmarks/em_speed.py [--nodes 2 3] [--repeats 3] [--rounds 3] [--models dectiger mars ...] [--run 3000]
+        [--budget 4] [--out DIR] [--quick]
 
 Benchmark files are looked up in ``../shared/problems`` beside the
-repository; a missing file is skipped with a note.
-
-BLAS threads: ``OPENBLAS_NUM_THREADS`` (and the OpenMP/MKL equivalents) are
-set to 1 before numpy is imported unless already set.  The matrices here are
-small (at most a few thousand rows) and the benchmark machine is a shared
-2-core box; extra BLAS threads only contend with each other and with other
-processes -- measured: a 384x384 dense solve took 77 ms with default threads
-under load against 5.6 ms with one.  Set the variables yourself to override.
+repository; a missing file is skipped with a note.  BLAS threads: one, by the
+harness, unless ``OPENBLAS_NUM_THREADS`` (or the OpenMP/MKL equivalents) is
+set: the matrices here are small and the machines shared, so extra threads
+only contend with each other and with other processes.
 """
 
 from __future__ import annotations
 
-import os
+import harness  # first: one BLAS thread unless set, before numpy is imported
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import argparse  # noqa: E402
-import statistics  # noqa: E402
+import math  # noqa: E402
+import os  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
 
 import decpomdp as dp  # noqa: E402
-from decpomdp.em import em_iteration  # noqa: E402
+from decpomdp.em import em_iteration, run_em  # noqa: E402
 from decpomdp.em.paper import paper_em_iteration, paper_tables  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
-PROBLEMS = REPO.parent / "shared" / "problems"
+PROBLEMS = harness.PROBLEMS
 
 #: name -> (label, builder or file name)
 MODELS = {
@@ -89,43 +86,34 @@ def load(name):
     return dp.load(path, discount=0.9)
 
 
-def median_time(fn, repeats: int, budget: float) -> float:
-    """Median seconds of ``fn()`` after one warm-up call: ``repeats`` calls, or
-    fewer (at least 3) once ``budget`` seconds are spent."""
-    fn()
-    times = []
-    spent = 0.0
-    while len(times) < repeats and (len(times) < 3 or spent < budget):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-        spent += times[-1]
-    return statistics.median(times)
-
-
 def path_of(model, policy) -> str:
     """The engine ``em_iteration`` runs on."""
     return dp.plan(model, policy).name
 
 
-def measure(model, nodes: int, repeats: int, budget: float, seed: int = 0) -> dict:
+def measure(model, nodes: int, repeats: int, rounds: int, budget: float, seed: int = 0) -> dict:
+    """Ours and the reference side by side on one random policy: their timings (seconds) and the engine."""
     policy = dp.random_policy(model, nodes=nodes, seed=seed)
     tables = paper_tables(model)
-    ours = median_time(lambda: em_iteration(model, policy), repeats, budget)
-    ref = median_time(lambda: paper_em_iteration(model, policy, steps=150, tables=tables), repeats, budget)
-    return {"ours": ours, "reference": ref, "engine": path_of(model, policy),
+    times = harness.side_by_side(
+        {"ours": lambda: em_iteration(model, policy),
+         "reference": lambda: paper_em_iteration(model, policy, steps=150, tables=tables)},
+        repeats, rounds, baseline="reference", budget=2 * budget, min_rounds=math.ceil(3 / max(repeats, 1)))
+    return {"ours": times["ours"].as_dict(), "reference": times["reference"].as_dict(),
+            "speedup": 1.0 / times["ours"].ratio_wall, "engine": path_of(model, policy),
             "size": model.n_states * nodes**model.n_agents}
 
 
-def run_times(model, nodes: int, iterations: int, seed: int = 0):
-    """Mean seconds per iteration over the first and second halves of a run of ``iterations``."""
-    from decpomdp.em import run_em
-
-    r = run_em(model, dp.random_policy(model, nodes=nodes, seed=seed), max_iter=iterations, tol=-1,
-               accelerate="none")  # plain EM: one E-step per record
-    seconds = [h.seconds for h in r.history]
+def run_times(model, nodes: int, iterations: int, seed: int = 0) -> dict:
+    """Mean wall seconds per iteration over the first and second halves of a run of ``iterations``,
+    and the CPU seconds per iteration of the whole run."""
+    t = harness.timed(run_em, model, dp.random_policy(model, nodes=nodes, seed=seed), max_iter=iterations, tol=-1,
+                      accelerate="none")  # plain EM: one E-step per record
+    seconds = [h.seconds for h in t.value.history]
     half = len(seconds) // 2
-    return seconds[half] / half, (seconds[-1] - seconds[half]) / (len(seconds) - 1 - half), len(seconds) - 1
+    done = len(seconds) - 1
+    return {"first": seconds[half] / half, "second": (seconds[-1] - seconds[half]) / (done - half),
+            "iterations": done, "cpu": t.cpu / done, "wall": t.wall / done}
 
 
 def verdict(name, nodes, ours_ms, ratio) -> str:
@@ -139,48 +127,62 @@ def verdict(name, nodes, ours_ms, ratio) -> str:
     return "; ".join(parts)
 
 
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv=None) -> int:
+    parser = harness.parser(__doc__, repeats=3, rounds=3,
+                            quick="Dec-Tiger and broadcast, 2 nodes, 3 rounds of 1 call, runs of at most 20 iterations")
     parser.add_argument("--nodes", type=int, nargs="+", default=[2, 3], help="nodes per agent")
-    parser.add_argument("--repeats", type=int, default=9, help="timed calls per cell (median reported)")
     parser.add_argument("--budget", type=float, default=4.0,
-                        help="seconds per cell after which timing stops (at least 3 calls)")
+                        help="seconds per cell and algorithm after which no further round starts (at least 3 calls)")
     parser.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
     parser.add_argument("--run", type=int, default=0, metavar="K",
                         help="also time whole runs of K iterations (models on the sparse engine only; 0: off)")
-    args = parser.parse_args(argv)
+    args = harness.parse_args(parser, argv)
+    if args.quick:
+        harness.quick_defaults(parser, args, models=["dectiger", "broadcast"], nodes=[2], repeats=1, budget=1.0)
+        args.run = min(args.run, 20)
 
     threads = " ".join(f"{k}={v}" for k, v in sorted(os.environ.items()) if k.endswith("_NUM_THREADS"))
-    print(f"EM iteration, warm, median of up to {args.repeats} calls; {threads}")
-    print("reference: paper_em_iteration(steps=150), dense joint chain of equation (1) built every iteration")
-    header = (f"{'model':12s} {'nodes':>5s} {'|X| (X=S,N)':>12s} {'engine':>7s} {'ours ms':>10s} "
-              f"{'reference ms':>13s} {'speed-up':>9s}  target")
-    print(header)
-    print("-" * len(header))
-    runs = []
+    table = harness.Table(
+        ["model", "nodes", "|X| (X=S,N)", "engine", "ours ms", "reference ms", "speed-up",
+         "target"],
+        title="EM iteration beside the paper's naive algorithm",
+        note=f"Warm, median wall time of up to {args.repeats} x {args.rounds} calls each, side by side; {threads}. "
+             "Reference: paper_em_iteration(steps=150), the dense joint chain of equation (1) built every iteration.")
+    rows, runs = [], []
     for name in args.models:
         model = load(name)
         if model is None:
             continue
         label = MODELS[name][0]
         for n in args.nodes:
-            r = measure(model, n, args.repeats, args.budget)
-            ours_ms, ref_ms = r["ours"] * 1e3, r["reference"] * 1e3
-            ratio = r["reference"] / r["ours"]
-            print(f"{label:12s} {n:5d} {r['size']:12d} {r['engine']:>7s} {ours_ms:10.3f} {ref_ms:13.3f} "
-                  f"{ratio:8.1f}x  {verdict(name, n, ours_ms, ratio)}", flush=True)
+            r = measure(model, n, args.repeats, args.rounds, args.budget)
+            ours_ms, ref_ms = r["ours"]["median_wall"] * 1e3, r["reference"]["median_wall"] * 1e3
+            ratio = r["speedup"]
+            rows.append({"model": name, "label": label, "nodes": n, **r, "target": verdict(name, n, ours_ms, ratio)})
+            table.add(label, n, r["size"], r["engine"], f"{ours_ms:.3f}", f"{ref_ms:.3f}", f"{ratio:.1f}x",
+                      verdict(name, n, ours_ms, ratio))
             if args.run and r["engine"] == "sparse":
                 runs.append((name, label, n, ref_ms))
+    text = table.markdown()
+    run_rows = []
     if runs:
-        print(f"\nwhole runs of {args.run} iterations from the same start (tol -1), mean ms per iteration")
-        header = f"{'model':12s} {'nodes':>5s} {'first half':>11s} {'second half':>12s} {'reference ms':>13s}  speed-up"
-        print(header)
-        print("-" * len(header))
+        print()
+        whole = harness.Table(["model", "nodes", "first half ms", "second half ms", "CPU ms (whole run)",
+                               "reference ms", "speed-up"],
+                              title=f"Whole runs of {args.run} iterations from the same start (tol -1)",
+                              note="Mean wall ms per iteration over each half; CPU ms per iteration of the whole run.")
         for name, label, n, ref_ms in runs:
-            first, second, _ = run_times(load(name), n, args.run)
-            print(f"{label:12s} {n:5d} {first * 1e3:11.3f} {second * 1e3:12.3f} {ref_ms:13.3f}  "
-                  f"{ref_ms / (first * 1e3):.1f}x / {ref_ms / (second * 1e3):.1f}x", flush=True)
+            t = run_times(load(name), n, args.run)
+            run_rows.append({"model": name, "label": label, "nodes": n, **t, "reference_ms": ref_ms})
+            whole.add(label, n, f"{t['first'] * 1e3:.3f}", f"{t['second'] * 1e3:.3f}", f"{t['cpu'] * 1e3:.3f}",
+                      f"{ref_ms:.3f}", f"{ref_ms / (t['first'] * 1e3):.1f}x / {ref_ms / (t['second'] * 1e3):.1f}x")
+        text += "\n\n" + whole.markdown().replace("# ", "## ", 1)
+    if args.out:
+        for path in harness.write_results("em_speed", {"iterations": rows, "runs": run_rows}, text, args.out,
+                                          args.argv):
+            print(f"wrote {path}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

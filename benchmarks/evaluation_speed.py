@@ -2,26 +2,26 @@
 
 For each built-in model and controller size (nodes per agent), build a random
 joint policy, evaluate it once to warm the compiled-contraction cache, then
-report the median wall time of several further :func:`decpomdp.evaluate`
-calls, in milliseconds.
+report the median wall time (and CPU time) of further :func:`decpomdp.evaluate`
+calls, in milliseconds (:func:`harness.side_by_side`: ``--repeats`` calls in
+each of ``--rounds`` rounds).
 
 Usage::
 
-    python benchmarks/evaluation_speed.py [--nodes 1 2 3 4] [--repeats 7]
+    python benchmarks/evaluation_speed.py [--nodes 1 2 3 4] [--repeats 7] [--rounds 1] [--out DIR] [--quick]
 
 The largest cells are dominated by the dense LU solve, so they depend on the
-BLAS's threading: on a busy machine ``OPENBLAS_NUM_THREADS=1`` gives steadier
-(and often lower) numbers.
+BLAS's threading: the harness pins it to one thread unless
+``OPENBLAS_NUM_THREADS`` is set.
 """
 
 from __future__ import annotations
 
-import argparse
-import os
-import statistics
-import time
+import harness  # first: one BLAS thread unless set, before numpy is imported
 
-import decpomdp as dp
+import sys  # noqa: E402
+
+import decpomdp as dp  # noqa: E402
 
 MODELS = {
     "dectiger": lambda: dp.models.dectiger(),
@@ -34,47 +34,46 @@ MODELS = {
 }
 
 
-def time_evaluation(model, nodes: int, repeats: int, seed: int = 0) -> tuple:
-    """Median seconds of a warm :func:`decpomdp.evaluate`, and the interface size.
+def time_evaluation(model, nodes: int, repeats: int, rounds: int = 1, seed: int = 0) -> dict:
+    """Warm :func:`decpomdp.evaluate` of a random policy: its timings and the interface size.
 
     Examples
     --------
-    >>> seconds, size = time_evaluation(dp.models.dectiger(), nodes=1, repeats=3)
-    >>> size
-    2
+    >>> row = time_evaluation(dp.models.dectiger(), nodes=1, repeats=2)
+    >>> row["size"], row["calls"]
+    (2, 2)
     """
     policy = dp.random_policy(model, nodes=nodes, seed=seed)
-    dp.evaluate(model, policy)  # warm: plan and cache the contractions
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        dp.evaluate(model, policy)
-        times.append(time.perf_counter() - start)
-    size = model.n_states * nodes ** model.n_agents
-    return statistics.median(times), size
+    times = harness.side_by_side({"evaluate": lambda: dp.evaluate(model, policy)}, repeats, rounds)["evaluate"]
+    return {"nodes": nodes, "size": model.n_states * nodes ** model.n_agents, **times.as_dict()}
 
 
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv=None) -> int:
+    parser = harness.parser(__doc__, repeats=7, rounds=1, quick="two models, 1 and 2 nodes, 2 calls")
     parser.add_argument("--nodes", type=int, nargs="+", default=[1, 2, 3, 4], help="nodes per agent")
-    parser.add_argument("--repeats", type=int, default=7, help="timed runs per cell (median reported)")
     parser.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
-    args = parser.parse_args(argv)
+    args = harness.parse_args(parser, argv)
+    if args.quick:
+        harness.quick_defaults(parser, args, models=["dectiger", "broadcast"], nodes=[1, 2], repeats=2)
 
-    header = f"{'model':12s} {'|S|':>5s} " + " ".join(f"{f'{n} node' + ('s' if n > 1 else ''):>18s}" for n in args.nodes)
-    threads = {k: v for k, v in os.environ.items() if k.endswith("_NUM_THREADS")}
-    print(f"median of {args.repeats} warm dp.evaluate calls, ms (interface size |S| x |N|^agents in brackets)"
-          + (f"; {' '.join(f'{k}={v}' for k, v in sorted(threads.items()))}" if threads else ""))
-    print(header)
-    print("-" * len(header))
+    table = harness.Table(["model", "states"] + [f"{n} node{'s' if n > 1 else ''}" for n in args.nodes],
+                          title="Exact evaluation: warm dp.evaluate per call",
+                          note=f"Median wall ms of {args.repeats} x {args.rounds} calls (median CPU ms), interface "
+                               "size |S| x |N|^agents in brackets.")
+    rows = []
     for name in args.models:
         model = MODELS[name]()
         cells = []
         for n in args.nodes:
-            seconds, size = time_evaluation(model, n, args.repeats)
-            cells.append(f"{seconds * 1e3:10.3f} [{size:5d}]")
-        print(f"{name:12s} {model.n_states:5d} " + " ".join(f"{c:>18s}" for c in cells))
+            r = time_evaluation(model, n, args.repeats, args.rounds)
+            rows.append({"model": name, "states": model.n_states, **r})
+            cells.append(f"{r['median_wall'] * 1e3:.3f} ({r['median_cpu'] * 1e3:.3f}) [{r['size']}]")
+        table.add(name, model.n_states, *cells)
+    if args.out:
+        for path in harness.write_results("evaluation_speed", rows, table.markdown(), args.out, args.argv):
+            print(f"wrote {path}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

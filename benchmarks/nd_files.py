@@ -41,34 +41,35 @@ machine) and their value is then within 1e-6 (relative) of the value at
 iterations but up to 1e-4 short of the converged value.  2000 is a cap that
 none of the files reaches.
 
+Timings are wall seconds (the JSON also has CPU seconds, :func:`harness.timed`).
+The reward groups and their sub-models come from the plan
+(``dp.plan(model, policy).groups``).
+
 Usage::
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/nd_files.py [--files example11_3-1 ...] [--check-joint]
+    python benchmarks/nd_files.py [--files example11_3-1 ...] [--check-joint] [--out DIR] [--quick]
 """
 
 from __future__ import annotations
 
-import os
+import sys
+from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices on a shared machine: threads only contend
+try:
+    import harness  # first: one BLAS thread unless set, before numpy is imported
+except ModuleNotFoundError:  # loaded by path (tests/test_nd_em.py) rather than run: the harness beside this file
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import harness
 
-import argparse  # noqa: E402
 import math  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
 import warnings  # noqa: E402
 from itertools import product  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
-from decpomdp.controllers import FSC, JointPolicy  # noqa: E402
-from decpomdp.inference.locality import components  # noqa: E402
-from decpomdp.inference.evaluation import value_function  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
-PROBLEMS = REPO.parent / "shared" / "problems" / "ndpomdp"
+PROBLEMS = harness.PROBLEMS / "ndpomdp"
 FILES = [
     "example4_3-1", "example4_star_3-1", "example5P_3-1", "example5_star_3-1",
     "example7H_3-1", "example11_3-1", "example15-mod_3-1", "example15-3D_3-1",
@@ -88,12 +89,20 @@ def load(name, problems=PROBLEMS):
 # the one-node baseline
 
 
-def one_node_policy(model, actions) -> JointPolicy:
+def one_node_policy(model, actions) -> dp.JointPolicy:
     """Each agent ``i`` always does ``actions[i]`` (a one-node deterministic FSC)."""
-    return JointPolicy([
-        FSC.deterministic([int(a)], [[0] * ag.observation.size], ag.action.size)
+    return dp.JointPolicy([
+        dp.FSC.deterministic([int(a)], [[0] * ag.observation.size], ag.action.size)
         for a, ag in zip(actions, model.agents)
     ])
+
+
+def groups(model, policy) -> list:
+    """The plan's reward groups: ``(agent indices, sub-model)`` each, or the whole model as one."""
+    index = {a.name: i for i, a in enumerate(model.agents)}
+    plan = dp.plan(model, policy)
+    return ([(tuple(index[name] for name in g.agents), g.plan.engine.model) for g in plan.groups]
+            or [(tuple(range(model.n_agents)), model)])
 
 
 def group_tables(model, discount=None) -> list:
@@ -105,16 +114,12 @@ def group_tables(model, discount=None) -> list:
     """
     structure = one_node_policy(model, [0] * model.n_agents)
     out = []
-    for c in components(model, structure):
-        sizes = [model.agents[i].action.size for i in c.agents]
+    for agents, sub_model in groups(model, structure):
+        sizes = [model.agents[i].action.size for i in agents]
         table = np.empty(sizes)
         for acts in product(*[range(n) for n in sizes]):
-            sub = JointPolicy([
-                FSC.deterministic([a], [[0] * c.model.agents[j].observation.size], n)
-                for j, (a, n) in enumerate(zip(acts, sizes))
-            ])
-            table[acts] = value_function(c.model, sub, discount).value
-        out.append((tuple(c.agents), table))
+            table[acts] = dp.evaluate(sub_model, one_node_policy(sub_model, acts), discount)
+        out.append((agents, table))
     return out
 
 
@@ -204,55 +209,58 @@ def sizes_of(model, nodes: int = NODES) -> tuple:
 
 
 def run_file(name, problems=PROBLEMS, max_iter=MAX_ITER, tol=TOL, check_joint=False) -> dict:
-    t = time.perf_counter()
-    m = load(name, problems)
-    load_s = time.perf_counter() - t
-    groups, states, interface, whole = sizes_of(m)
-    t = time.perf_counter()
-    r = dp.solve(m, nodes=NODES, restarts=1, seed=0, max_iter=max_iter, tol=tol, algorithm="em")
-    seconds = time.perf_counter() - t
+    loaded = harness.timed(load, name, problems)
+    m = loaded.value
+    groups_, states, interface, whole = sizes_of(m)
+    solved = harness.timed(dp.solve, m, nodes=NODES, restarts=1, seed=0, max_iter=max_iter, tol=tol, algorithm="em")
+    r = solved.value
     rand = random_values(m)
     one, actions, _ = best_one_node(m)
-    row = dict(file=name, agents=m.n_agents, groups=groups, states=states, interface=interface, whole=whole,
-               iterations=r.runs[0].iterations, stopped=r.runs[0].stopped, seconds=seconds, load=load_s,
-               value=r.value, random_mean=float(np.mean(rand)), random_max=float(np.max(rand)), one_node=one,
-               actions=actions, joint_diff=None)
+    row = dict(file=name, agents=m.n_agents, groups=groups_, states=states, interface=interface, whole=whole,
+               iterations=r.runs[0].iterations, stopped=str(r.runs[0].stopped), seconds=solved.wall,
+               cpu_seconds=solved.cpu, load=loaded.wall, value=r.value, random_mean=float(np.mean(rand)),
+               random_max=float(np.max(rand)), one_node=one, actions=actions, joint_diff=None)
     if check_joint and m.n_agents <= 5:
         row["joint_diff"] = abs(r.value - dp.evaluate(m, r.policy, method="dense"))
     return row
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__, quick="example4_3-1 only, at most 100 iterations")
     parser.add_argument("--files", nargs="*", default=FILES)
     parser.add_argument("--problems", default=str(PROBLEMS))
     parser.add_argument("--max-iter", type=int, default=MAX_ITER)
     parser.add_argument("--tol", type=float, default=TOL)
     parser.add_argument("--check-joint", action="store_true",
                         help="also evaluate the EM policy on the joint network (files with <= 5 agents)")
-    args = parser.parse_args(argv)
+    args = harness.parse_args(parser, argv)
+    harness.quick_defaults(parser, args, files=["example4_3-1"], max_iter=100)
     if not Path(args.problems).is_dir():
         print(f"no benchmark files at {args.problems}", file=sys.stderr)
         return 2
-    print(f"dp.solve(m, nodes={NODES}, restarts=1, seed=0, max_iter={args.max_iter}, tol={args.tol:g}, algorithm='em'); "
-          f"discount 0.9; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
-    head = (f"{'file':20s} {'agents':>6s} {'groups':>6s} {'max group':>13s} {'whole':>9s} {'iters':>5s} "
-            f"{'seconds':>7s} {'value':>11s} {'random mean/best':>17s} {'one-node':>9s}")
-    print(head + ("  |V-V_joint|" if args.check_joint else ""))
-    print("-" * (len(head) + (13 if args.check_joint else 0)))
+    table = harness.Table(
+        ["file", "agents", "groups", "max group", "whole", "iters", "seconds", "value", "random mean/best",
+         "one-node"] + (["|V-V_joint|"] if args.check_joint else []),
+        title="EM on the expanded SDM'Studio .ndpomdp files",
+        note=f"dp.solve(m, nodes={NODES}, restarts=1, seed=0, max_iter={args.max_iter}, tol={args.tol:g}, "
+             "algorithm='em'); discount 0.9.")
+    rows = []
     for name in args.files:
         r = run_file(name, args.problems, args.max_iter, args.tol, args.check_joint)
-        line = (f"{r['file']:20s} {r['agents']:6d} {r['groups']:6d} {r['states']:5d} x {r['interface'] // r['states']:<5d} "
-                f"{r['whole']:9.3g} {r['iterations']:5d} {r['seconds']:7.2f} {r['value']:11.4f} "
-                f"{r['random_mean']:8.2f}/{r['random_max']:<8.2f} {r['one_node']:9.4f}")
-        if r["stopped"] != "tolerance":
-            line += f"  ({r['stopped']})"
+        rows.append(r)
+        cells = [r["file"], r["agents"], r["groups"], f"{r['states']} x {r['interface'] // r['states']}",
+                 f"{r['whole']:.3g}", r["iterations"] if r["stopped"] == "tolerance"
+                 else f"{r['iterations']} ({r['stopped']})", f"{r['seconds']:.2f}", f"{r['value']:.4f}",
+                 f"{r['random_mean']:.2f}/{r['random_max']:.2f}", f"{r['one_node']:.4f}"]
         if args.check_joint:
-            line += f"  {r['joint_diff']:.1e}" if r["joint_diff"] is not None else "  -"
-        print(line, flush=True)
-    print("max group: joint states x joint nodes of the largest reward group's sub-network; whole: joint states x "
-          "joint nodes of the entire model (never built); seconds: the whole solve; random: 10 random 2-node "
-          "policies; one-node: the best open-loop joint policy (exact max-sum over per-group values)")
+            cells.append(f"{r['joint_diff']:.1e}" if r["joint_diff"] is not None else "-")
+        table.add(*cells)
+    table.text("max group: joint states x joint nodes of the largest reward group's sub-network; whole: joint states "
+               "x joint nodes of the entire model (never built); seconds: the whole solve (wall); random: 10 random "
+               "2-node policies; one-node: the best open-loop joint policy (exact max-sum over per-group values)")
+    if args.out:
+        for path in harness.write_results("nd_files", rows, table.markdown(), args.out, args.argv):
+            print(f"wrote {path}")
     return 0
 
 

@@ -21,23 +21,23 @@ lies in the node-constant vectors (the coarse space).  ``--accuracy`` prints
 the likelihood's error at several solve tolerances, first order
 (``s0 . beta``) against the bilinear form the E-step returns.
 
+The preconditioners, the joint chain and the linear-solve layer
+(:mod:`decpomdp.inference.block_chain`, :mod:`decpomdp.inference.linear`) are
+this benchmark's subject: it takes the chain from the sparse engine of
+``dp.plan(model, policy, "sparse").engine`` and builds the solvers and
+preconditioners directly (the ILU's fill is read from its scipy factor).
+
 Usage::
 
     python benchmarks/preconditioners.py [--model Mars.dpomdp] [--nodes 3] [--at 0 1000 2000] [--age 25] [--tol 1e-10]
-        [--drop-tol 1e-3] [--fill-factor 5] [--eig] [--accuracy]
+        [--drop-tol 1e-3] [--fill-factor 5] [--eig] [--accuracy] [--out DIR] [--quick]
 """
 
 from __future__ import annotations
 
-import os
+import harness  # first: one BLAS thread unless set, before numpy is imported
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import argparse  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -47,18 +47,20 @@ from decpomdp.inference import reward_scale  # noqa: E402
 from decpomdp.inference.linear import MESSAGE_TOL, DiscountedSystem  # noqa: E402
 from decpomdp.inference.block_chain import CoarseStates, IncompleteLU  # noqa: E402
 
-PROBLEMS = Path(__file__).resolve().parent.parent.parent / "shared" / "problems"
+PROBLEMS = harness.PROBLEMS
 
 
-def steps(solver, reward, start, tol) -> tuple:
-    """Operator products of the values and the occupancy solves (residual checks included)."""
-    calls = []
-    backup, forward = solver._backup, solver._forward
-    solver._backup = lambda x: calls.append("v") or backup(x)
-    solver._forward = lambda x: calls.append("o") or forward(x)
+def steps(make, preconditioner, reward, start, tol) -> tuple:
+    """Operator products of the values and the occupancy solves (residual checks included).
+
+    ``make(preconditioner, count)`` builds the solver; its operators call
+    ``count("v")`` (values) and ``count("o")`` (occupancy) at every product.
+    """
+    calls = {"v": 0, "o": 0}
+    solver = make(preconditioner, lambda key: calls.__setitem__(key, calls[key] + 1))
     solver.values(reward, tol)
     solver.occupancy(start, tol)
-    return calls.count("v"), calls.count("o")
+    return calls["v"], calls["o"]
 
 
 def spectrum(net, t) -> tuple:
@@ -74,7 +76,7 @@ def spectrum(net, t) -> tuple:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__, quick="iterations 0 and 3 of the run, the older anchor 2 iterations back")
     parser.add_argument("--model", default="Mars.dpomdp", help="file in ../shared/problems")
     parser.add_argument("--nodes", type=int, default=3)
     parser.add_argument("--at", type=int, nargs="+", default=[0, 1000, 2000], help="iterations of the run")
@@ -84,7 +86,8 @@ def main(argv=None) -> int:
     parser.add_argument("--fill-factor", type=float, help="of the ILU (default: the engine's)")
     parser.add_argument("--eig", action="store_true", help="also the chain's leading eigenvalues")
     parser.add_argument("--accuracy", action="store_true", help="also the likelihood's error against the tolerance")
-    args = parser.parse_args(argv)
+    args = harness.parse_args(parser, argv)
+    harness.quick_defaults(parser, args, at=[0, 3], age=2)
 
     # A flag given sets the factors of sparse and of dense chains alike.
     if args.drop_tol is not None:
@@ -107,15 +110,14 @@ def main(argv=None) -> int:
     engine = dp.plan(model, first, "sparse").engine
     drop_tol, fill = IncompleteLU.settings(engine.network.chain.matrices(engine.network.tables(
         engine.moore_tables(first)))[0])  # by the chain's density
-    print(f"{args.model}, {args.nodes} nodes, EM from random_policy(seed 0); Krylov solves to {args.tol:g}; "
-          f"operator products per message, values / occupancy; ILU drop_tol {drop_tol:g}, "
-          f"fill_factor {fill:g}")
-    header = (f"{'iteration':>9s} {'none':>9s} {'coarse':>9s} {'ILU, same':>10s} "
-              f"{f'ILU, {args.age} old':>12s} {'ILU ms':>7s} {'ILU fill':>9s}"
-              + ("  eig>0.6  node-constant share" if args.eig else ""))
-    print(header)
-    print("-" * len(header))
+    table = harness.Table(
+        ["iteration", "none", "coarse", "ILU, same", f"ILU, {args.age} old", "ILU ms (CPU ms)", "ILU fill"]
+        + (["eig > 0.6", "node-constant share"] if args.eig else []),
+        title=f"{args.model}, {args.nodes} nodes: Krylov steps per message by preconditioner",
+        note=f"EM from random_policy(seed 0); Krylov solves to {args.tol:g}; operator products per message, values / "
+             f"occupancy; ILU drop_tol {drop_tol:g}, fill_factor {fill:g}; the ILU's factorisation in wall (CPU) ms.")
     gamma = scale.gamma
+    rows = []
     for at in args.at:
         policy = policies[at]
         engine = dp.plan(model, policy, "sparse").engine
@@ -125,42 +127,60 @@ def main(argv=None) -> int:
         P, PT = net.chain.matrices(t)
         shape = (net.S, net.JN)
 
-        def solver(preconditioner):
-            return DiscountedSystem(gamma, shape, lambda x: (P @ x.reshape(-1)).reshape(shape),
-                                    lambda x: (PT @ x.reshape(-1)).reshape(shape), preconditioner=preconditioner,
-                                    methods=("krylov",))
+        def solver(preconditioner, count):
+            def backup(x):
+                count("v")
+                return (P @ x.reshape(-1)).reshape(shape)
 
-        began = time.perf_counter()
-        ilu = IncompleteLU(P, gamma)
-        factor_ms = (time.perf_counter() - began) * 1e3
-        lu = ilu._ilu
-        cells = [steps(solver(None), reward, start, args.tol), steps(solver(CoarseStates(P, gamma)), reward, start,
-                                                                     args.tol),
-                 steps(solver(ilu), reward, start, args.tol)]
+            def forward(x):
+                count("o")
+                return (PT @ x.reshape(-1)).reshape(shape)
+
+            return DiscountedSystem(gamma, shape, backup, forward, preconditioner=preconditioner, methods=("krylov",))
+
+        factorised = harness.timed(IncompleteLU, P, gamma)
+        ilu = factorised.value
+        lu = ilu._ilu  # scipy's SuperLU of the preconditioner: its fill
+        cells = [steps(solver, None, reward, start, args.tol),
+                 steps(solver, CoarseStates(P, gamma), reward, start, args.tol),
+                 steps(solver, ilu, reward, start, args.tol)]
         old = policies.get(at - args.age)
         if old is not None:
             old_ilu = IncompleteLU(net.chain.matrices(net.tables(engine.moore_tables(old)))[0], gamma)
-            cells.append(steps(solver(old_ilu), reward, start, args.tol))
+            cells.append(steps(solver, old_ilu, reward, start, args.tol))
         else:
             cells.append(None)
+        row = {"iteration": at, "none": cells[0], "coarse": cells[1], "ILU same": cells[2], "ILU old": cells[3],
+               "ILU wall": factorised.wall, "ILU cpu": factorised.cpu, "ILU fill": lu.L.nnz + lu.U.nnz}
         text = ["" if c is None else f"{c[0]} / {c[1]}" for c in cells]
-        line = (f"{at:9d} {text[0]:>9s} {text[1]:>9s} {text[2]:>10s} {text[3]:>12s} {factor_ms:7.1f} "
-                f"{lu.L.nnz + lu.U.nnz:9d}")
+        extra = []
         if args.eig:
             count, share = spectrum(net, t)
-            line += f"  {count:7d}  {share:.3f}"
-        print(line, flush=True)
+            row.update({"eigenvalues above 0.6": count, "node-constant share": share})
+            extra = [count, f"{share:.3f}"]
+        rows.append(row)
+        table.add(at, *text, f"{factorised.wall * 1e3:.1f} ({factorised.cpu * 1e3:.1f})", row["ILU fill"], *extra)
+    figures = {"model": args.model, "nodes": args.nodes, "drop_tol": drop_tol, "fill_factor": fill, "rows": rows}
+    text = table.markdown()
 
     if args.accuracy:
         policy = policies[args.at[0]]
         engine = dp.plan(model, policy, "sparse").engine
         _, _, _, exact, _ = engine.messages(policy, scale, tol=1e-13)
-        print(f"\nlikelihood error at iteration {args.at[0]} against a solve to 1e-13")
-        print(f"{'tol':>8s} {'s0 . beta':>11s} {'bilinear':>11s}")
+        print()
+        accuracy = harness.Table(["tol", "s0 . beta", "bilinear"],
+                                 title=f"Likelihood error at iteration {args.at[0]} against a solve to 1e-13")
+        figures["accuracy"] = []
         for tol in (1e-5, 1e-8, 1e-10):
             t, _, beta, likelihood, _ = engine.messages(policy, scale, tol=tol)
             first = float(np.sum(engine.network.initial_table(t) * beta))
-            print(f"{tol:8.0e} {abs(first - exact):11.1e} {abs(likelihood - exact):11.1e}")
+            figures["accuracy"].append({"tol": tol, "first order": abs(first - exact),
+                                        "bilinear": abs(likelihood - exact)})
+            accuracy.add(f"{tol:.0e}", f"{abs(first - exact):.1e}", f"{abs(likelihood - exact):.1e}")
+        text += "\n\n" + accuracy.markdown().replace("# ", "## ", 1)
+    if args.out:
+        for path in harness.write_results("preconditioners", figures, text, args.out, args.argv):
+            print(f"wrote {path}")
     return 0
 
 
