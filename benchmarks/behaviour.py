@@ -11,24 +11,25 @@ a fingerprint recorded earlier, with the first record that differs; keys
 added since are listed, not counted, and the stop labels of earlier versions
 are read as :meth:`decpomdp.runs.StopReason.read` reads them.
 
+The fingerprint file is a results document of the harness
+(:func:`harness.document`: command, commit, date, machine, versions) with the
+fingerprints as its figures; ``--compare`` also reads fingerprints recorded
+before the harness (the bare figures).  ``--quick`` limits the solves to
+:data:`QUICK` unless ``--only`` names others.
+
 Usage::
 
     python benchmarks/behaviour.py --record benchmarks/results/behaviour.json
-    python benchmarks/behaviour.py --compare benchmarks/results/behaviour.json [--only NAME ...]
+    python benchmarks/behaviour.py --compare benchmarks/results/behaviour.json [--only NAME ...] [--quick]
 """
 
 from __future__ import annotations
 
-import os
+import harness  # first: one BLAS thread unless set, before numpy is imported
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
@@ -53,6 +54,10 @@ CASES = {
 }
 
 
+#: The cheap solves ``--quick`` runs.
+QUICK = ["tiger-em-plain", "tiger-em-seed7"]
+
+
 def _rows(history) -> list:
     return [[r.iteration, r.likelihood, r.value, r.e_steps, r.m_steps, r.phase] for r in history]
 
@@ -71,9 +76,8 @@ def fingerprint(name: str) -> dict:
     model = dp.models.get(spec)
     with tempfile.TemporaryDirectory() as tmp:
         ck = Path(tmp) / "ck.json"
-        t0 = time.perf_counter()
-        result = dp.solve(model, checkpoint=ck, **fields)
-        seconds = time.perf_counter() - t0
+        solved = harness.timed(dp.solve, model, checkpoint=ck, **fields)
+        result, seconds = solved.value, solved.wall
         out = {"value": result.value, "likelihood": result.likelihood, "exact": result.exact,
                "estimate": None if result.estimate is None else [result.estimate.mean, result.estimate.stderr],
                "runs": [{"restart": r.restart, "value": r.value, "likelihood": r.likelihood, "stopped": r.stopped,
@@ -117,18 +121,19 @@ def differences(old, new, where: str = "", added=None) -> list:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = harness.parser(__doc__, out=False, quick=f"only the solves {', '.join(QUICK)} (unless --only)")
     group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--record", metavar="FILE")
-    group.add_argument("--compare", metavar="FILE")
+    group.add_argument("--record", metavar="FILE", help="write the fingerprints (a results document) to FILE")
+    group.add_argument("--compare", metavar="FILE", help="rerun the solves and compare with the fingerprints in FILE")
     parser.add_argument("--only", nargs="*", choices=sorted(CASES))
-    args = parser.parse_args(argv)
-    names = args.only or list(CASES)
+    args = harness.parse_args(parser, argv)
+    names = args.only or (QUICK if args.quick else list(CASES))
     if args.record:
         doc = {name: fingerprint(name) for name in names}
-        Path(args.record).write_text(json.dumps(doc) + "\n")
+        name = Path(args.record).name.removesuffix(".json")
+        Path(args.record).write_text(json.dumps(harness.document(name, doc, args.argv)) + "\n")
         return 0
-    before = json.loads(Path(args.compare).read_text())
+    before = harness.figures(Path(args.compare))
     failed = 0
     added: set = set()
     for name in names:

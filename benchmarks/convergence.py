@@ -14,35 +14,27 @@ meeting 2 x 2 (4), box pushing (3), Mars rovers (2 and 3) from
 ``../shared/problems``; ``--wireless PATH`` adds a ``.dpomdp`` file at gamma
 0.99 with 2 and 3 nodes (SDM'Studio's ``wirelessDelay``).
 
+Runs go side by side on ``--workers`` processes (:func:`harness.in_processes`).
+
 Usage::
 
     python benchmarks/convergence.py [--only tiger mars2 ...] [--starts 10] [--workers 2]
-        [--accelerate squarem] [--max-iter 5000] [--tol 1e-8] [--wireless PATH] [--out benchmarks/results]
+        [--accelerate squarem] [--max-iter 5000] [--tol 1e-8] [--wireless PATH] [--out benchmarks/results] [--quick]
 """
 
 from __future__ import annotations
 
-import os
+import harness  # first: one BLAS thread unless set, before numpy is imported
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import argparse  # noqa: E402
-import concurrent.futures as cf  # noqa: E402
-import json  # noqa: E402
-import multiprocessing as mp  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
-from decpomdp.solver import Settings, start_policy  # noqa: E402
-from decpomdp.em import run_em  # noqa: E402
-from decpomdp.em.accelerate import ACCELERATORS  # noqa: E402
+from decpomdp.em import ACCELERATORS, run_em  # noqa: E402
+from decpomdp.solver import start_policy  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
-PROBLEMS = REPO.parent / "shared" / "problems"
+PROBLEMS = harness.PROBLEMS
 
 #: name -> (label, model spec or file, nodes, discount)
 PROBLEM_SET = {
@@ -63,14 +55,12 @@ def load(source, discount):
 
 
 def run(source, discount, nodes, k, starts, accelerate, max_iter, tol):
-    """One run: ``(history as rows, value, seconds)``."""
+    """One run: ``(history as rows, value, wall seconds, CPU seconds)``."""
     model = load(source, discount)
     start = start_policy(model, nodes, 0, k, starts)
-    began = time.perf_counter()
-    r = run_em(model, start, Settings(nodes=nodes, max_iter=max_iter, tol=tol, accelerate=accelerate))
-    seconds = time.perf_counter() - began
-    rows = [(h.likelihood, h.e_steps, h.seconds) for h in r.history]
-    return rows, r.value, seconds
+    t = harness.timed(run_em, model, start, dp.Settings(nodes=nodes, max_iter=max_iter, tol=tol, accelerate=accelerate))
+    rows = [(h.likelihood, h.e_steps, h.seconds) for h in t.value.history]
+    return rows, t.value.value, t.wall, t.cpu
 
 
 def reach(rows, target):
@@ -82,17 +72,17 @@ def reach(rows, target):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = harness.parser(__doc__, out=None, quick="Dec-Tiger only, 2 starts, at most 200 iterations")
     parser.add_argument("--only", nargs="+", choices=list(PROBLEM_SET) + ["wireless2", "wireless3"])
     parser.add_argument("--starts", type=int, default=10)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--accelerate", nargs="+", default=[a for a in ACCELERATORS if a != "none"],
                         choices=[a for a in ACCELERATORS if a != "none"])
-    parser.add_argument("--max-iter", type=int, default=Settings.max_iter)
-    parser.add_argument("--tol", type=float, default=Settings.tol)
+    parser.add_argument("--max-iter", type=int, default=dp.Settings.max_iter)
+    parser.add_argument("--tol", type=float, default=dp.Settings.tol)
     parser.add_argument("--wireless", help="the wirelessDelay .dpomdp file (run at gamma 0.99)")
-    parser.add_argument("--out", help="directory for convergence.md and convergence.json")
-    args = parser.parse_args(argv)
+    args = harness.parse_args(parser, argv)
+    harness.quick_defaults(parser, args, only=["tiger"], starts=2, max_iter=200)
 
     problems = dict(PROBLEM_SET)
     if args.wireless:
@@ -112,35 +102,27 @@ def main(argv=None) -> int:
         runnable.append(name)
     modes = ["none"] + args.accelerate
     jobs = [(name, mode, k) for name in runnable for mode in modes for k in range(args.starts)]
-    results = {}
-    began = time.perf_counter()
-    if args.workers > 1:
-        with cf.ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(run, problems[n][1], problems[n][3], problems[n][2], k, args.starts, mode,
-                                   args.max_iter, args.tol): (n, mode, k) for n, mode, k in jobs}
-            for f in cf.as_completed(futures):
-                results[futures[f]] = f.result()
-    else:
-        for n, mode, k in jobs:
-            results[(n, mode, k)] = run(problems[n][1], problems[n][3], problems[n][2], k, args.starts, mode,
-                                        args.max_iter, args.tol)
-    total = time.perf_counter() - began
+    calls = [(problems[n][1], problems[n][3], problems[n][2], k, args.starts, mode, args.max_iter, args.tol)
+             for n, mode, k in jobs]
+    done = harness.timed(harness.in_processes, run, calls, args.workers)
+    results = dict(zip(jobs, done.value))
+    total = done.wall
 
-    command = "python benchmarks/convergence.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    lines = [f"# Plain against accelerated EM ({args.starts} starts, max_iter {args.max_iter}, tol {args.tol:g})", "",
-             f"`{command}` ({total:.0f} s in all, {args.workers} worker(s)). Target: the plain run's final likelihood "
-             "less 1e-6 of it; medians over the starts where both runs reach it.", "",
-             "| problem | nodes | gamma | accelerator | plain E-steps | acc. E-steps | ratio | plain s | acc. s | "
-             "ratio | reached | plain best / median value | acc. best / median value |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    table = []
+    table = harness.Table(
+        ["problem", "nodes", "gamma", "accelerator", "plain E-steps", "acc. E-steps", "ratio", "plain s", "acc. s",
+         "ratio", "reached", "plain best / median value", "acc. best / median value"],
+        title=f"Plain against accelerated EM ({args.starts} starts, max_iter {args.max_iter}, tol {args.tol:g})",
+        note=f"{total:.0f} s in all, {args.workers} worker(s). Target: the plain run's final likelihood less 1e-6 of "
+             "it; medians over the starts where both runs reach it (seconds: wall, from the runs' histories).")
+    rows = []
     for name in runnable:
         label, _, nodes, gamma = problems[name]
         plain = [results[(name, "none", k)] for k in range(args.starts)]
         for mode in args.accelerate:
             acc = [results[(name, mode, k)] for k in range(args.starts)]
             pairs, reached = [], 0
-            for (p_rows, _, _), (a_rows, _, _) in zip(plain, acc):
+            for p_run, a_run in zip(plain, acc):
+                p_rows, a_rows = p_run[0], a_run[0]
                 final = p_rows[-1][0]
                 target = final - 1e-6 * abs(final)
                 p, a = reach(p_rows, target), reach(a_rows, target)
@@ -150,21 +132,19 @@ def main(argv=None) -> int:
             med = (lambda xs: statistics.median(xs) if xs else float("nan"))
             pe, ae = med([p[0] for p, _ in pairs]), med([a[0] for _, a in pairs])
             ps, as_ = med([p[1] for p, _ in pairs]), med([a[1] for _, a in pairs])
-            pv, av = [v for _, v, _ in plain], [v for _, v, _ in acc]
+            pv, av = [r[1] for r in plain], [r[1] for r in acc]
             row = {"problem": name, "label": label, "nodes": nodes, "gamma": gamma, "accelerate": mode,
                    "plain_e_steps": pe, "acc_e_steps": ae, "plain_seconds": ps, "acc_seconds": as_,
-                   "reached": reached, "starts": args.starts, "plain_values": pv, "acc_values": av}
-            table.append(row)
-            lines.append(f"| {label} | {nodes} | {gamma:g} | {mode} | {pe:.0f} | {ae:.0f} | {pe / ae:.1f}x | "
-                         f"{ps:.2f} | {as_:.2f} | {ps / as_:.1f}x | {reached}/{args.starts} | "
-                         f"{max(pv):.4f} / {statistics.median(pv):.4f} | {max(av):.4f} / {statistics.median(av):.4f} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
+                   "reached": reached, "starts": args.starts, "plain_values": pv, "acc_values": av,
+                   "plain_cpu": [r[3] for r in plain], "acc_cpu": [r[3] for r in acc]}
+            rows.append(row)
+            table.add(label, nodes, f"{gamma:g}", mode, f"{pe:.0f}", f"{ae:.0f}", f"{pe / ae:.1f}x", f"{ps:.2f}",
+                      f"{as_:.2f}", f"{ps / as_:.1f}x", f"{reached}/{args.starts}",
+                      f"{max(pv):.4f} / {statistics.median(pv):.4f}", f"{max(av):.4f} / {statistics.median(av):.4f}")
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "convergence.md").write_text(text)
-        (out / "convergence.json").write_text(json.dumps({"command": command, "rows": table}, indent=1) + "\n")
+        figures = {"rows": rows, "seconds": total, "workers": args.workers}
+        for path in harness.write_results("convergence", figures, table.markdown(), args.out, args.argv):
+            print(f"wrote {path}")
     return 0
 
 

@@ -18,8 +18,9 @@ Three tables (issue 13), printed and written to ``benchmarks/results/factored.md
    (:func:`decpomdp.planners.baseline_policy`) and of the best of the
    random starts, each simulated with the same episodes and seed.
 
-Run ``OPENBLAS_NUM_THREADS=1 python benchmarks/factored.py`` (about 20 minutes on
-two cores; ``--quick`` for a smaller run).
+Run ``python benchmarks/factored.py`` (about 20 minutes on two cores;
+``--quick`` for a check of the script in seconds, nothing written unless
+``--out`` is given).
 
 ``--exact`` instead times **the exact factored path** (the sparse engine on the
 flattened state) and writes ``benchmarks/results/factored_exact.md``: for fire
@@ -32,31 +33,35 @@ lone iteration on a random policy (no engine state: the coarse-state
 preconditioner); the Krylov steps per solve; and where an iteration's time
 goes (assembly of the chain, the two solves, the incomplete LU renewals, the
 counts).  CPU time, and the best of ``--repeat`` rounds in which every model
-takes its turn: the machine is shared, and the best round is the one least
-disturbed.
+takes its turn (:func:`harness.side_by_side`): the machine is shared, and the
+best round is the one least disturbed.
+
+Engines are the plan's (``dp.plan(model, policy, method).engine``).  Where an
+iteration's time goes is this benchmark's subject, so ``--exact`` wraps the
+sparse engine's phases (:mod:`decpomdp.inference.block_chain`,
+:mod:`decpomdp.inference.linear`) to time them.  Results go to ``--out`` (a
+path stem: ``.json`` in the harness's schema and ``.md``).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import statistics
-import time
-from collections import defaultdict
-from pathlib import Path
+import harness  # first: one BLAS thread unless set, before numpy is imported
 
-import numpy as np
+import statistics  # noqa: E402
+import sys  # noqa: E402
+from collections import defaultdict  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-import decpomdp as dp
-from decpomdp.planners import baseline_policy
-from decpomdp.em import em_iteration, m_step, run_em
-from decpomdp.solver.restarts import start_policy
-from decpomdp.inference import reward_scale
-from decpomdp.inference.engines.factored import FactoredEngine
+import numpy as np  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
-PROBLEMS = Path(__file__).resolve().parent.parent.parent / "shared" / "problems"
+import decpomdp as dp  # noqa: E402
+from decpomdp.em import em_iteration, m_step, run_em  # noqa: E402
+from decpomdp.inference import reward_scale  # noqa: E402
+from decpomdp.planners import baseline_policy  # noqa: E402
+from decpomdp.solver import start_policy  # noqa: E402
+
+RESULTS = harness.RESULTS
+PROBLEMS = harness.PROBLEMS
 GAMMA = 0.9
 
 
@@ -70,20 +75,23 @@ def accuracy(houses: int, starts: int, iters: int) -> dict:
     scale = reward_scale(m, GAMMA)
     exact_values, approx_values, errors = [], [], []
     t_exact = t_approx = 0.0
-    for seed in range(starts):
-        start = dp.random_policy(m, 2, seed=seed)
-        pol = start
-        t0 = time.perf_counter()
+
+    def exact_em(pol):
         for _ in range(iters):
             pol = m_step(pol, dp.e_step(m, pol).counts)
-        t_exact += time.perf_counter() - t0
-        exact_values.append(dp.evaluate(m, pol))
-        engine = FactoredEngine(m, start)
+        return pol
+
+    for seed in range(starts):
+        start = dp.random_policy(m, 2, seed=seed)
+        run = harness.timed(exact_em, start)
+        t_exact += run.wall
+        exact_values.append(dp.evaluate(m, run.value))
+        engine = dp.plan(m, start, "factored").engine
         pol = start
         for _ in range(iters):
-            t0 = time.perf_counter()
-            e = engine.e_step(pol, scale)
-            t_approx += time.perf_counter() - t0
+            step = harness.timed(engine.e_step, pol, scale)
+            e = step.value
+            t_approx += step.wall
             truth = exact_likelihood(m, pol, scale)
             errors.append(abs(e.likelihood - truth) / truth)
             pol = m_step(pol, e.counts)
@@ -101,23 +109,17 @@ def accuracy(houses: int, starts: int, iters: int) -> dict:
 def timing(agents: int, repeat: int) -> dict:
     m = dp.models.firefighting(agents)
     pol = dp.random_policy(m, 2, seed=0)
-    t0 = time.perf_counter()
-    engine = FactoredEngine(m, pol)
-    build = time.perf_counter() - t0
+    planned = harness.timed(dp.plan, m, pol, "factored")
+    engine = planned.value.engine
     scale = reward_scale(m, GAMMA)
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        engine.e_step(pol, scale)
-        times.append(time.perf_counter() - t0)
-    row = {"agents": agents, "clusters": len(engine.clusters), "build s": build,
-           "factored s/iter": statistics.median(times)}
+    t = harness.side_by_side({"factored": lambda: engine.e_step(pol, scale)}, repeat, 1, warmup=False)["factored"]
+    row = {"agents": agents, "clusters": len(engine.clusters), "build s": planned.wall,
+           "factored s/iter": t.median_wall, "factored cpu s/iter": t.median_cpu}
     p = dp.plan(m, pol)
     if p.exact:
-        t0 = time.perf_counter()
-        for _ in range(repeat):
-            p.engine.e_step(pol, scale)
-        row["exact s/iter"] = (time.perf_counter() - t0) / repeat
+        t = harness.side_by_side({"exact": lambda: p.engine.e_step(pol, scale)}, repeat, 1, warmup=False)["exact"]
+        row["exact s/iter"] = t.median_wall
+        row["exact cpu s/iter"] = t.median_cpu
         row["exact engine"] = p.name
     return row
 
@@ -126,9 +128,8 @@ def quality(agents: int, restarts: int, iters: int, episodes: int) -> dict:
     m = dp.models.firefighting(agents)
     settings = dp.Settings(nodes=2, restarts=restarts, max_iter=iters, seed=0, method="factored", episodes=0,
                            algorithm="em")
-    t0 = time.perf_counter()
-    result = dp.solve(m, settings)
-    seconds = time.perf_counter() - t0
+    solved = harness.timed(dp.solve, m, settings)
+    result, seconds = solved.value, solved.wall
 
     def sim(policy):
         r = dp.simulate(m, policy, episodes=episodes, seed=1)
@@ -145,9 +146,8 @@ def quality(agents: int, restarts: int, iters: int, episodes: int) -> dict:
 class Phases:
     """CPU time spent in the sparse engine's phases, by wrapping their functions."""
 
-    def __init__(self):
+    def __init__(self, engine_type):
         from decpomdp.inference import block_chain, linear
-        from decpomdp.inference.engines import sparse as engine
 
         self.seconds, self.calls, self.steps = defaultdict(float), defaultdict(int), []
         self._undo = []
@@ -156,15 +156,15 @@ class Phases:
             system.report.steps))
         self._wrap(block_chain.SparseNetwork, "expected_counts", "counts")
         self._wrap(block_chain.IncompleteLU, "__init__", "incomplete LU")
-        self._wrap(engine.SparseEngine, "e_step", "E-step")
+        self._wrap(engine_type, "e_step", "E-step")
 
     def _wrap(self, owner, name, label, after=None):
         original = getattr(owner, name)
 
         def timed(obj, *args, **kw):
-            t0 = time.process_time()
-            out = original(obj, *args, **kw)
-            self.seconds[label] += time.process_time() - t0
+            t = harness.timed(original, obj, *args, **kw)
+            out = t.value
+            self.seconds[label] += t.cpu
             self.calls[label] += 1
             if after is not None:
                 after(obj)
@@ -178,12 +178,14 @@ class Phases:
             setattr(owner, name, original)
 
 
-def exact_models():
+def exact_models(quick: bool = False):
     # firefighting:4 (3,888 entries, 3.4 million chain nonzeros) takes about 0.3 s
     # an iteration: its exact time is in the accuracy table.
-    models = [(f"firefighting:{n}", dp.models.firefighting(n), 2) for n in (2, 3)]
+    models = [(f"firefighting:{n}", dp.models.firefighting(n), 2) for n in ((2,) if quick else (2, 3))]
     mars = PROBLEMS / "Mars.dpomdp"
-    if mars.exists():
+    if quick:
+        pass
+    elif mars.exists():
         models.append(("Mars rovers", dp.load(mars, discount=GAMMA), 3))
     else:
         print(f"(Mars rovers skipped: {mars} not found)")
@@ -197,39 +199,38 @@ def exact_round(model, nodes: int, iterations: int, starts: int) -> dict:
         cpu = steps = 0
         for seed in range(starts):
             start = dp.random_policy(model, nodes=nodes, seed=seed)
-            t0 = time.process_time()
-            r = run_em(model, start, max_iter=iterations, tol=-1, accelerate=accelerate)
-            cpu += time.process_time() - t0
-            steps += r.e_steps
+            t = harness.timed(run_em, model, start, max_iter=iterations, tol=-1, accelerate=accelerate)
+            cpu += t.cpu
+            steps += t.value.e_steps
         out[accelerate] = cpu / steps
     start = dp.random_policy(model, nodes=nodes, seed=0)
-    em_iteration(model, start)
-    t0 = time.process_time()
-    for _ in range(5):
-        em_iteration(model, start)
-    out["lone"] = (time.process_time() - t0) / 5
+    lone = harness.side_by_side({"lone": lambda: em_iteration(model, start)}, 5, 1)["lone"]
+    out["lone"] = sum(lone.cpu) / len(lone.cpu)
     return out
 
 
-def exact_path(iterations: int, repeat: int, starts: int = 4) -> dict:
-    models = exact_models()
+def exact_path(iterations: int, repeat: int, starts: int = 4, quick: bool = False) -> dict:
+    models = exact_models(quick)
     rows = {}
+    engine_type = None
     for name, model, nodes in models:
         p = dp.plan(model, dp.random_policy(model, nodes=nodes, seed=0))
+        engine_type = type(p.engine)
         sizes = p.engine.sizes()
         rows[name] = {"model": name, "nodes": nodes, "engine": p.name, "states": p.engine.network.S,
                       "joint nodes": p.engine.network.JN, "chain nonzeros": sizes["reachable state pairs"]
                       * p.engine.network.JN ** 2, "rounds": []}
         run_em(model, dp.random_policy(model, nodes=nodes, seed=0), max_iter=3, tol=-1)  # caches built
-    for _ in range(repeat):  # every model takes its turn in each round
-        for name, model, nodes in models:
-            rows[name]["rounds"].append(exact_round(model, nodes, iterations, starts))
+    cases = {name: (lambda model=model, nodes=nodes: exact_round(model, nodes, iterations, starts))
+             for name, model, nodes in models}
+    times = harness.side_by_side(cases, 1, repeat, warmup=False)  # every model takes its turn in each round
     for name, model, nodes in models:
         row = rows[name]
+        row["rounds"] = times[name].values
         row["entries"] = row["states"] * row["joint nodes"]
         for key in ("squarem", "none", "lone"):
             row[f"{key} s/iter"] = min(r[key] for r in row["rounds"])
-        phases = Phases()
+        phases = Phases(engine_type)
         try:
             e_steps = 0
             for seed in range(starts):
@@ -261,27 +262,27 @@ def exact_table(rows) -> str:
 
 
 def exact_main(args) -> None:
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)  # checked before the work
-    for suffix in (".md", ".json"):
-        out.with_suffix(suffix).touch()
-    print(f"# The exact factored path: EM iterations on the sparse engine ({args.iterations} iterations x 4 "
-          f"starts, best of {args.repeat} rounds, CPU time)\n", flush=True)
-    rows = exact_path(args.iterations, args.repeat)
+    out = None if args.out is None else Path(args.out)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)  # checked before the work
+        for suffix in (".md", ".json"):
+            out.with_suffix(suffix).touch()
+    starts = 1 if args.quick else 4
+    title = "The exact factored path: EM iterations on the sparse engine (gamma 0.9)"
+    print(f"# {title}\n\n({args.iterations} iterations x {starts} starts, best of {args.repeat} rounds, CPU time)\n",
+          flush=True)
+    rows = exact_path(args.iterations, args.repeat, starts, args.quick)
     table = exact_table(rows)
     print(table)
-    command = f"OPENBLAS_NUM_THREADS=1 python benchmarks/factored.py --exact --iterations {args.iterations} " \
-              f"--repeat {args.repeat}"
-    out.with_suffix(".json").write_text(json.dumps({"gamma": GAMMA, "rows": list(rows.values())}, indent=1) + "\n")
-    out.with_suffix(".md").write_text(
-        "# The exact factored path: EM iterations on the sparse engine (gamma 0.9)\n\n"
-        f"`{command}` (2 shared cores, {os.environ.get('OPENBLAS_NUM_THREADS', 'default')} BLAS thread(s)).\n\n"
-        f"CPU time per EM iteration (E-step and M-step) over `run_em` runs of {args.iterations} iterations from "
-        "random starts 0-3 (`tol=-1`), the best of the rounds, each model in turn in each round. Lone iteration: "
-        "`em_iteration` of random start 0, no engine state. Fire fighting's state is flattened; Mars rovers is "
-        "the flat reference the issue compares with (about 10 ms for its 2,304 joint entries).\n\n"
-        + table + "\n")
-    print(f"\nwritten {out.with_suffix('.md')} and {out.with_suffix('.json')}")
+    if out is not None:
+        text = (f"# {title}\n\n"
+                f"CPU time per EM iteration (E-step and M-step) over `run_em` runs of {args.iterations} iterations "
+                f"from random starts 0-{starts - 1} (`tol=-1`), the best of the rounds, each model in turn in each round. "
+                "Lone iteration: `em_iteration` of random start 0, no engine state. Fire fighting's state is "
+                "flattened; Mars rovers is the flat reference the issue compares with (about 10 ms for its 2,304 joint "
+                "entries).\n\n" + table)
+        harness.write_results(out.name, {"gamma": GAMMA, "rows": list(rows.values())}, text, out.parent, args.argv)
+        print(f"\nwritten {out.with_suffix('.md')} and {out.with_suffix('.json')}")
 
 
 def fit_exponent(rows) -> float:
@@ -294,30 +295,33 @@ def interval(s) -> str:
     return f"{s['mean']:.2f} +- {s['half width']:.2f}"
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer starts, iterations, sizes and episodes")
+def main(argv=None) -> int:
+    ap = harness.parser(__doc__, out=False, quick="a check in seconds: fewer starts, iterations, sizes and episodes; "
+                        "nothing written unless --out")
     ap.add_argument("--episodes", type=int, default=20000)
     ap.add_argument("--out", help="path stem of the .md and .json written (default benchmarks/results/factored, "
-                    "or factored_exact with --exact)")
+                    "or factored_exact with --exact; none with --quick)")
     ap.add_argument("--exact", action="store_true", help="only the exact factored path's iteration times")
     ap.add_argument("--iterations", type=int, default=60, help="iterations per run (--exact)")
     ap.add_argument("--repeat", type=int, default=5, help="rounds; the best is reported (--exact)")
-    args = ap.parse_args(argv)
-    if args.out is None:
+    args = harness.parse_args(ap, argv)
+    harness.quick_defaults(ap, args, episodes=500, iterations=5, repeat=1)
+    quick = args.quick
+    if args.out is None and not quick:
         args.out = str(RESULTS / ("factored_exact" if args.exact else "factored"))
     if args.exact:
-        return exact_main(args)
-    quick = args.quick
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)  # checked before the work
-    for suffix in (".md", ".json"):
-        out.with_suffix(suffix).touch()
+        exact_main(args)
+        return 0
+    out = None if args.out is None else Path(args.out)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)  # checked before the work
+        for suffix in (".md", ".json"):
+            out.with_suffix(suffix).touch()
     doc: dict = {"gamma": GAMMA, "nodes": 2}
 
     print("# The factored engine on fire fighting (2-node controllers, gamma 0.9)\n")
     print("## Accuracy: plain EM from the same starts, exact values of the final policies\n")
-    rows = [accuracy(n, 2 if quick else 4, 15 if quick else 60) for n in (2, 3, 4)]
+    rows = [accuracy(n, 1 if quick else 4, 5 if quick else 60) for n in ((2,) if quick else (2, 3, 4))]
     doc["accuracy"] = rows
     lines = ["| agents | states | starts x iters | exact EM best | factored EM best | gap | median gap per start "
              "| likelihood error (median / max) | s/iter exact | s/iter factored |", "|" + "---|" * 10]
@@ -331,8 +335,8 @@ def main(argv=None) -> None:
     print(accuracy_table, flush=True)
 
     print("\n## Time per E-step\n")
-    sizes = (5, 10, 20) if quick else (5, 10, 20, 30, 40, 50)
-    rows = [timing(n, 2 if quick else 3) for n in sizes]
+    sizes = (2, 3) if quick else (5, 10, 20, 30, 40, 50)
+    rows = [timing(n, 1 if quick else 3) for n in sizes]
     exponent = fit_exponent(rows)
     doc["timing"] = {"rows": rows, "exponent": exponent}
     lines = ["| agents | clusters | build | factored E-step | exact E-step |", "|---|---|---|---|---|"]
@@ -345,8 +349,7 @@ def main(argv=None) -> None:
     print(timing_table, flush=True)
 
     print(f"\n## Quality at scale: simulated values ({args.episodes:,} episodes, 95% intervals)\n")
-    plan_sizes = ((5, 2, 10), (10, 2, 10)) if quick else ((5, 2, 50), (10, 2, 50), (20, 1, 50), (30, 1, 50),
-                                                         (50, 1, 40))
+    plan_sizes = ((3, 1, 3),) if quick else ((5, 2, 50), (10, 2, 50), (20, 1, 50), (30, 1, 50), (50, 1, 40))
     rows = [quality(n, k, it, args.episodes) for n, k, it in plan_sizes]
     doc["quality"] = rows
     lines = ["| agents | restarts x iters | solve | EM policy | baseline | best random start | approximate value |",
@@ -358,21 +361,21 @@ def main(argv=None) -> None:
     quality_table = "\n".join(lines)
     print(quality_table, flush=True)
 
-    command = "OPENBLAS_NUM_THREADS=1 python benchmarks/factored.py" + (" --quick" if quick else "")
-    out.with_suffix(".json").write_text(json.dumps(doc, indent=1) + "\n")
-    out.with_suffix(".md").write_text(
-        "# The factored engine on fire fighting (2-node controllers, gamma 0.9)\n\n"
-        f"`{command}` (2 shared cores; times are wall-clock on a loaded machine).\n\n"
-        "## Accuracy\n\nPlain EM from the same random starts with the exact and the factored engine (default "
-        "clusters); values are the exact values of the final policies; the likelihood error is the factored "
-        "likelihood's relative error against the exact likelihood of the same policy, at every iteration.\n\n"
-        + accuracy_table + "\n\n## Time per E-step (median)\n\n" + timing_table
-        + "\n\n## Quality at scale\n\n`dp.solve(..., method='factored', algorithm='em')` (default settings otherwise); the EM "
-        "policy, the hand-written baseline (`planners.baseline_policy`: fight at a house where you see "
-        "flames) and the best of the solve's random starts (by approximate value), each simulated with "
-        f"{args.episodes:,} episodes, seed 1.\n\n" + quality_table + "\n")
-    print(f"\nwritten {out.with_suffix('.md')} and {out.with_suffix('.json')}")
+    if out is not None:
+        text = ("# The factored engine on fire fighting (2-node controllers, gamma 0.9)\n\n"
+                "Times are wall-clock (the JSON's `cpu` entries: CPU) on a shared machine.\n\n"
+                "## Accuracy\n\nPlain EM from the same random starts with the exact and the factored engine (default "
+                "clusters); values are the exact values of the final policies; the likelihood error is the factored "
+                "likelihood's relative error against the exact likelihood of the same policy, at every iteration.\n\n"
+                + accuracy_table + "\n\n## Time per E-step (median)\n\n" + timing_table
+                + "\n\n## Quality at scale\n\n`dp.solve(..., method='factored', algorithm='em')` (default settings "
+                "otherwise); the EM policy, the hand-written baseline (`planners.baseline_policy`: fight at a house "
+                "where you see flames) and the best of the solve's random starts (by approximate value), each "
+                f"simulated with {args.episodes:,} episodes, seed 1.\n\n" + quality_table)
+        harness.write_results(out.name, doc, text, out.parent, args.argv)
+        print(f"\nwritten {out.with_suffix('.md')} and {out.with_suffix('.json')}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -537,11 +537,13 @@ def markdown(doc: dict, table_markdown: str) -> str:
     return title + facts_markdown(doc) + "\n\n" + body.strip("\n") + "\n"
 
 
-def write_results(name: str, figures, table_markdown: str | None, out_dir, argv=None, script=None, **facts_) -> list:
+def write_results(name: str, figures, table_markdown: str | None, out_dir, argv=None, script=None, indent=1,
+                  **facts_) -> list:
     """Write ``<name>.json`` (:func:`document`) and, given a table, ``<name>.md`` (:func:`markdown`) into ``out_dir``.
 
     ``argv`` is the script's arguments as run (``args.argv`` of
-    :func:`parse_args`); ``script`` defaults to the running script.  Returns
+    :func:`parse_args`); ``script`` defaults to the running script;
+    ``indent`` is the JSON's (``None``: one line, for large figures).  Returns
     the paths written.  The folder is created if needed.
 
     Examples
@@ -556,7 +558,7 @@ def write_results(name: str, figures, table_markdown: str | None, out_dir, argv=
     out.mkdir(parents=True, exist_ok=True)
     doc = document(name, figures, argv, script, **facts_)
     paths = [out / f"{name}.json"]
-    paths[0].write_text(json.dumps(doc, indent=1) + "\n")
+    paths[0].write_text(json.dumps(doc, indent=indent) + "\n")
     if table_markdown is not None:
         paths.append(out / f"{name}.md")
         paths[1].write_text(markdown(doc, table_markdown))

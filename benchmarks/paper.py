@@ -2,37 +2,35 @@
 
 gamma = 0.9; values in original reward units from exact evaluation of each
 final policy; best and mean over restarts (10 by default, as in the paper).
-Writes ``paper.md`` (the table), ``paper-<problem>.json`` (raw numbers) and
-two PNG plots (value against controller size, value against time) into
-``--out``.  ``--merge`` rebuilds the table and plots from the JSON files
+Writes ``paper.md`` and ``paper.json`` (the table), ``paper-<problem>.json``
+(raw numbers, each with the command that produced it; all in the harness's
+schema) and two PNG plots (value against controller size, value against time)
+into ``--out``.  ``--merge`` rebuilds the table and plots from the JSON files
 already in ``--out`` (problems run separately, e.g. in parallel).
 
     python benchmarks/paper.py                       # everything (long: Mars and box pushing)
     python benchmarks/paper.py --only broadcast tiger --restarts 3
-    python benchmarks/paper.py --quick               # small problems, few restarts, for a smoke test
+    python benchmarks/paper.py --quick               # small problems and sizes, few restarts: a smoke test
 
-BLAS threads are pinned to one (``OPENBLAS_NUM_THREADS=1``) unless already set:
-the matrices are small and two threads on a shared 2-core machine only contend.
+Seconds are wall time; the JSON also has this process's CPU seconds (not the
+workers' with ``--workers``).  BLAS threads are pinned to one by the harness
+unless set: the matrices are small and two threads on a shared 2-core machine
+only contend.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import sys
-import time
-from pathlib import Path
+import harness  # first: one BLAS thread unless set, before numpy is imported
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
 from decpomdp.em import DEFAULT_MAX_ITER, DEFAULT_TOL  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
-PROBLEMS = REPO.parent / "shared" / "problems"
+PROBLEMS = harness.PROBLEMS
 
 #: (key, title, file, controller sizes, target check, target text)
 EXPERIMENTS = [
@@ -72,10 +70,9 @@ def run_experiment(path, sizes, restarts, seed, max_iter, tol, log, workers=1):
     model = dp.load(path, discount=0.9)
     rows = []
     for nodes in sizes:
-        t0 = time.perf_counter()
-        result = dp.solve(model, nodes=nodes, restarts=restarts, seed=seed, max_iter=max_iter, tol=tol,
-                          workers=workers, accelerate="none", algorithm="em")  # the paper's plain EM
-        seconds = time.perf_counter() - t0
+        solved = harness.timed(dp.solve, model, nodes=nodes, restarts=restarts, seed=seed, max_iter=max_iter, tol=tol,
+                               workers=workers, accelerate="none", algorithm="em")  # the paper's plain EM
+        result, seconds = solved.value, solved.wall
         values = [r.value for r in result.runs]
         rows.append({
             "nodes": nodes,
@@ -84,6 +81,7 @@ def run_experiment(path, sizes, restarts, seed, max_iter, tol, log, workers=1):
             "values": values,
             "iterations": [r.iterations for r in result.runs],
             "seconds": seconds,
+            "cpu_seconds": solved.cpu,
             "best_history": thin([(h.seconds, h.value) for h in result.best.history]),
         })
         log(f"  {nodes} nodes: best {max(values):.4f} mean {np.mean(values):.4f} "
@@ -91,30 +89,32 @@ def run_experiment(path, sizes, restarts, seed, max_iter, tol, log, workers=1):
     return rows
 
 
-def write_table(results, out: Path, args) -> str:
-    lines = [
-        "# EM on the paper's benchmarks (Kumar & Zilberstein 2010, section 5)",
-        "",
-        ("Merged (`--merge`) from the per-problem runs' JSON files in this folder."
-         if args.merge else f"Command: `python benchmarks/paper.py {' '.join(sys.argv[1:])}`".rstrip()),
-        f"gamma 0.9, {args.restarts} restarts per size (seed {args.seed}), max_iter {args.max_iter}, "
-        f"tol {args.tol:g}; values are exact evaluations of the final policies.",
-        "",
-        "| problem | nodes | best | mean | mean iterations | seconds (all restarts) | target |",
-        "|---|---|---|---|---|---|---|",
-    ]
+def write_table(results, out, args) -> str:
+    """The table of ``results`` (problem key -> rows); written as ``paper.md`` and ``paper.json`` into ``out``
+    (unless None)."""
+    note = ("Merged (`--merge`) from the per-problem runs' JSON files in this folder (`paper-<problem>.json`, each "
+            "with the command that produced it).\n" if args.merge else "")
+    table = harness.Table(["problem", "nodes", "best", "mean", "mean iterations", "seconds (all restarts)", "target"],
+                          title="EM on the paper's benchmarks (Kumar & Zilberstein 2010, section 5)",
+                          note=note + f"gamma 0.9, {args.restarts} restarts per size (seed {args.seed}), max_iter "
+                                      f"{args.max_iter}, tol {args.tol:g}; values are exact evaluations of the final "
+                                      "policies; seconds: wall.", echo=False)
+    summary = []
     for key, title, _, _, check, target in EXPERIMENTS:
         if key not in results:
             continue
         rows = results[key]
-        verdict = "" if check is None else (" (met)" if check(rows) else " (NOT met)")
+        met = None if check is None else bool(check(rows))
+        verdict = "" if met is None else (" (met)" if met else " (NOT met)")
         for i, r in enumerate(rows):
-            lines.append(
-                f"| {title if i == 0 else ''} | {r['nodes']} | {r['best']:.4f} | {r['mean']:.4f} | "
-                f"{np.mean(r['iterations']):.0f} | {r['seconds']:.1f} | {target + verdict if i == 0 else ''} |"
-            )
-    text = "\n".join(lines) + "\n"
-    (out / "paper.md").write_text(text)
+            summary.append({"problem": key, "nodes": r["nodes"], "best": r["best"], "mean": r["mean"],
+                            "mean_iterations": float(np.mean(r["iterations"])), "seconds": r["seconds"],
+                            "target": target, "met": met})
+            table.add(title if i == 0 else "", r["nodes"], f"{r['best']:.4f}", f"{r['mean']:.4f}",
+                      f"{np.mean(r['iterations']):.0f}", f"{r['seconds']:.1f}", target + verdict if i == 0 else "")
+    text = table.markdown()
+    if out is not None:
+        harness.write_results("paper", summary, text, out, args.argv)
     return text
 
 
@@ -174,7 +174,9 @@ def write_plots(results, out: Path) -> list:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = harness.parser(__doc__, out=harness.RESULTS,
+                            quick="broadcast, recycling, tiger at 1 and 2 nodes; 2 restarts; 100 iterations; nothing "
+                                  "written unless --out")
     parser.add_argument("--restarts", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-iter", type=int, default=DEFAULT_MAX_ITER)
@@ -182,24 +184,24 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=1, help="restarts on K local processes (same result)")
     parser.add_argument("--sizes", type=int, nargs="*", help="controller sizes to run (default: the paper's)")
     parser.add_argument("--only", nargs="*", choices=[e[0] for e in EXPERIMENTS], help="run only these problems")
-    parser.add_argument("--quick", action="store_true", help="broadcast, recycling, tiger; 2 restarts; 300 iterations")
     parser.add_argument("--problems", type=Path, default=PROBLEMS, help="folder of the .dpomdp files")
-    parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results")
     parser.add_argument("--merge", action="store_true", help="only rebuild paper.md and the plots from --out")
-    args = parser.parse_args(argv)
+    args = harness.parse_args(parser, argv)
     if args.quick:
         args.only = args.only or ["broadcast", "recycling", "tiger"]
-        args.restarts, args.max_iter = min(args.restarts, 2), min(args.max_iter, 300)
+        args.sizes = args.sizes or [1, 2]
+        args.restarts, args.max_iter = min(args.restarts, 2), min(args.max_iter, 100)
+    if args.merge and args.out is None:
+        args.out = harness.RESULTS
     if not args.problems.is_dir():
         print(f"benchmark files not found in {args.problems}", file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
     results = {}
     if args.merge:
         for key, *_ in EXPERIMENTS:
             f = args.out / f"paper-{key}.json"
             if f.exists():
-                results[key] = json.loads(f.read_text())
+                results[key] = harness.figures(f)
     for key, title, filename, sizes, _check, _target in EXPERIMENTS:
         if args.merge:
             break
@@ -210,11 +212,13 @@ def main(argv=None) -> int:
             sizes = [k for k in sizes if k in args.sizes]
         results[key] = run_experiment(args.problems / filename, sizes, args.restarts, args.seed, args.max_iter,
                                       args.tol, lambda s: print(s, flush=True), args.workers)
-        (args.out / f"paper-{key}.json").write_text(json.dumps(results[key]) + "\n")
-        write_table(results, args.out, args)
+        if args.out is not None:
+            harness.write_results(f"paper-{key}", results[key], None, args.out, args.argv, indent=None)
+            write_table(results, args.out, args)
     print(write_table(results, args.out, args))
-    for f in write_plots(results, args.out):
-        print(f"wrote {f}")
+    if args.out is not None:
+        for f in write_plots(results, args.out):
+            print(f"wrote {f}")
     return 0
 
 
