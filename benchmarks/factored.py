@@ -277,8 +277,8 @@ def exact_main(args) -> None:
     if out is not None:
         text = (f"# {title}\n\n"
                 f"CPU time per EM iteration (E-step and M-step) over `run_em` runs of {args.iterations} iterations "
-                f"from random starts 0-{starts - 1} (`tol=-1`), the best of the rounds, each model in turn in each round. "
-                "Lone iteration: `em_iteration` of random start 0, no engine state. Fire fighting's state is "
+                f"from random starts 0-{starts - 1} (`tol=-1`), the best of the rounds, each model in turn in each "
+                "round. Lone iteration: `em_iteration` of random start 0, no engine state. Fire fighting's state is "
                 "flattened; Mars rovers is the flat reference the issue compares with (about 10 ms for its 2,304 joint "
                 "entries).\n\n" + table)
         harness.write_results(out.name, {"gamma": GAMMA, "rows": list(rows.values())}, text, out.parent, args.argv)
