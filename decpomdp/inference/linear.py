@@ -28,8 +28,9 @@ accuracy:**
 
 If none meets it, :class:`SolveError` names the system's size, the discount
 and the bound each method reached: never a bare traceback.
-``python benchmarks/krylov.py`` measures scipy's Krylov methods against the
-hand-written GMRES this layer replaced, at equal accuracy.
+``python benchmarks/krylov.py`` measures scipy's BiCGSTAB against its GMRES
+at equal accuracy (BiCGSTAB was also faster than the hand-written GMRES this
+layer replaced, since retired).
 """
 
 from __future__ import annotations
