@@ -15,8 +15,8 @@ Importing it
   measures the ``decpomdp`` beside it, not another installed copy, and the
   commit it records is that of the code it ran;
 * takes the facts of the run at its start: the commit, whether the checkout
-  has uncommitted changes (outside ``benchmarks/results``), the date, the
-  machine and its load.
+  has uncommitted changes (to tracked files outside ``benchmarks/results``),
+  the date, the machine and its load.
 
 Timing: :func:`timed` gives a call's CPU time (``time.process_time``) and wall
 time (``time.perf_counter``); :func:`side_by_side` interleaves named cases in
@@ -83,6 +83,10 @@ LIBRARIES = ("decpomdp", "numpy", "scipy", "opt_einsum", "networkx")
 #: Whether numpy was already imported when the harness set the thread variables
 #: (then they may not have taken effect: import the harness first).
 NUMPY_BEFORE = "numpy" in sys.modules
+if NUMPY_BEFORE and Path(getattr(sys.modules.get("__main__"), "__file__", "") or ".").resolve().parent == BENCHMARKS:
+    import warnings  # a benchmark script imported numpy before the harness
+
+    warnings.warn("benchmarks/harness.py imported after numpy: its thread settings may not apply", stacklevel=2)
 
 if str(REPO) not in sys.path[:1]:
     sys.path.insert(0, str(REPO))
