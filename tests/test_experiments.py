@@ -266,33 +266,41 @@ def test_dbn_and_controller_pictures_and_dot(tmp_path, reference):
     pytest.importorskip("matplotlib")
     from decpomdp.draw import dbn_dot, dbn_graph, draw_dbn, draw_policy, policy_dot
 
-    from matplotlib.patches import Circle, FancyArrowPatch, Rectangle, RegularPolygon
+    from matplotlib.patches import FancyArrowPatch, FancyBboxPatch, Polygon
 
-    fig = draw_dbn(MODEL, tmp_path / "dbn.png")
+    fig = draw_dbn(MODEL, tmp_path / "dbn.png", size=(900, 600))
     assert_picture(tmp_path / "dbn.png", 900, 600)
-    # What is drawn: a labelled node per variable (actions as boxes, the reward a diamond), an arrow per edge.
+    # What is drawn: a labelled node per variable (actions as square boxes, the reward a diamond),
+    # an arrow per edge, a header per column.
     (ax,) = fig.axes
     graph = dbn_graph(MODEL)
     labels = {t.get_text() for t in ax.texts}
-    assert set(graph.nodes) | {"t", "t + 1"} == labels
-    shapes = [type(p) for p in ax.patches]
-    assert shapes.count(FancyArrowPatch) == graph.number_of_edges() == 12
-    assert (shapes.count(Rectangle), shapes.count(RegularPolygon), shapes.count(Circle)) == (2, 1, 4)
+    assert set(graph.nodes) | {"t: state", "t: actions", "t + 1: state", "t + 1: observations"} == labels
+    arrows = [p for p in ax.patches if isinstance(p, FancyArrowPatch)]
+    assert len(arrows) == graph.number_of_edges() == 12
+    boxes = [p for p in ax.patches if isinstance(p, FancyBboxPatch)]
+    assert sorted(p.get_boxstyle().__class__.__name__ for p in boxes) == ["Round"] * 4 + ["Square"] * 2
+    assert sum(isinstance(p, Polygon) for p in ax.patches) == 1
 
     fig = draw_policy(reference.policy, tmp_path / "fsc.png", model=MODEL)
-    assert_picture(tmp_path / "fsc.png", 1200, 600)
-    # Per agent: a circle per node (thick where nu >= 0.5), an arrow per lam entry >= 0.01, labelled
-    # with the observation's name and the probability.
+    width, height = (fig.get_size_inches() * fig.dpi).round().astype(int)
+    assert_picture(tmp_path / "fsc.png", width, height)
+    # Per agent: a box per node (thick where nu >= 0.5), an arrow per successor reached with
+    # probability >= 0.01, labelled with the observations leading there (a probability below 1
+    # printed beside its observation).
     assert len(fig.axes) == 2
+    obs = MODEL.agents[0].observation.labels
     for ax, c in zip(fig.axes, reference.policy.controllers):
-        circles = [p for p in ax.patches if isinstance(p, Circle)]
-        assert [p.get_linewidth() > 2 for p in circles] == [bool(x >= 0.5) for x in c.nu]
+        nodes = [p for p in ax.patches if isinstance(p, FancyBboxPatch)]
+        assert [p.get_linewidth() > 2 for p in nodes] == [bool(x >= 0.5) for x in c.nu]
         arrows = [p for p in ax.patches if isinstance(p, FancyArrowPatch)]
-        kept = [(n, o, m) for n, o, m in zip(*np.nonzero(c.lam >= 0.01))]
-        assert len(arrows) == len(kept)
-        texts = [t.get_text() for t in ax.texts]
-        for n, o, m in kept:
-            assert f"{MODEL.agents[0].observation.labels[o]} {c.lam[n, o, m]:.2g}" in texts
+        pairs = {(n, m) for n, o, m in zip(*np.nonzero(c.lam >= 0.01))}
+        assert len(arrows) == len(pairs)
+        texts = " ".join(t.get_text().replace("\n", " ") for t in ax.texts)
+        for n, o, m in zip(*np.nonzero(c.lam >= 0.01)):
+            p = c.lam[n, o, m]
+            shown = obs[o] if f"{p:.2g}" == "1" else f"{obs[o]} {p:.2g}"
+            assert shown in texts or (f"{p:.2g}" == "1" and "any" in texts)
 
     text = dbn_dot(MODEL)
     edges = {(u, v) for u, v in dbn_graph(MODEL).edges()}
@@ -300,7 +308,7 @@ def test_dbn_and_controller_pictures_and_dot(tmp_path, reference):
     assert text.count(" -> ") == len(edges) == 12
     assert '"s" -> "s\'"' in text and '"a1" [shape=box]' in text
     dot = policy_dot(reference.policy, MODEL, threshold=0.05)
-    kept = sum(int((c.lam >= 0.05).sum()) for c in reference.policy.controllers)
+    kept = sum(len({(n, m) for n, _, m in zip(*np.nonzero(c.lam >= 0.05))}) for c in reference.policy.controllers)
     assert dot.count(" -> ") == kept and "hear-left" in dot
 
 

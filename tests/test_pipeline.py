@@ -153,10 +153,11 @@ def test_policy_dot_labels_a_mealy_edge_with_its_observation_and_action():
     text = policy_dot(dp.JointPolicy([c, c]), m)
     labels = [m.agents[0].observation.labels[o] for o in range(2)]
     actions = list(m.agents[0].action.labels)
-    assert f"first {actions[0]} 1" in text
-    assert f"{labels[0]} / {actions[2]}; 1" in text and f"{labels[1]} / {actions[1]}; 1" in text
-    assert f"start / {actions[0]}; 1" in text
-    assert text.count("->") == 6  # 3 rows (2 observations and the start) per agent
+    # Probabilities of 1 are not printed; the three rows (2 observations and the start) move to
+    # the one node, so each agent has one edge listing them.
+    assert f'first {actions[0]}' in text and f"first {actions[0]} 1" not in text
+    assert (f'label="{labels[0]} / {actions[2]}, {labels[1]} / {actions[1]}, start / {actions[0]}"') in text
+    assert text.count("->") == 2
 
 
 def test_draw_policy_draws_mealy_and_refuses_other_controllers(tmp_path):
@@ -167,7 +168,7 @@ def test_draw_policy_draws_mealy_and_refuses_other_controllers(tmp_path):
     class Other:
         size = 1
 
-    with pytest.raises(TypeError, match="agent 1: cannot draw a Other controller"):
+    with pytest.raises(TypeError, match="agent 0: cannot draw a Other controller"):
         policy_dot(type("P", (), {"controllers": [Other()]})(), None)
 
 
