@@ -128,8 +128,7 @@ def _cmd_evaluate(args) -> int:
               + ("" if args.episodes else "; --episodes N adds a Monte Carlo estimate"), file=sys.stderr)
     if args.episodes:
         r = simulate(m, pol, episodes=args.episodes, seed=args.seed)
-        print(f"simulated {r.mean:.6g} +- {1.96 * r.stderr:.3g} (95%; {r.episodes} episodes, horizon {r.horizon}, "
-              f"seed {args.seed})")
+        print(f"simulated {r.describe()[:-1]}, seed {args.seed})")
     return 0
 
 
@@ -137,7 +136,7 @@ def _cmd_simulate(args) -> int:
     m = models.get(args.model, args.discount)
     pol = _load_policy(args, m, "simulating")
     r = simulate(m, pol, episodes=args.episodes, horizon=args.horizon, seed=args.seed)
-    print(f"mean {r.mean:.6g} +- {r.stderr:.3g} (stderr; {r.episodes} episodes, horizon {r.horizon})")
+    print(f"mean {r.describe()}")
     return 0
 
 

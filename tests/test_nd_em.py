@@ -171,7 +171,8 @@ def test_cli_solve_reports_sub_networks_and_writes_a_policy(problems, tmp_path, 
     assert code == 0
     assert "engine decomposed (auto): 5 of 5 reward groups act on sub-networks of 2 agents, smaller than the " \
            "model" in text
-    assert "  largest group: 12 joint states x 4 joint nodes = 48 interface entries" in text
+    assert ("  largest group: 12 joint states x 4 joint nodes = 48 interface entries (the largest sub-network a reward "
+            "factor needs)") in text
     assert "  group r0-1: agents 0,1, 12 joint states (t0 x t1) x 4 joint nodes, engine dense" in text
     doc = json.loads(out.read_text())
     policy = dp.JointPolicy.load(out)
@@ -191,8 +192,10 @@ def test_plan_report_on_a_large_file_lists_the_histogram(problems):
     lines = dp.plan(m, dp.random_policy(m, 2, seed=0)).lines()
     assert lines[0] == "engine decomposed (auto): 12 of 12 reward groups act on sub-networks of 2 agents, smaller " \
                        "than the model"
-    assert lines[1] == "  example11_3-1: 49 joint states x 2,048 joint nodes = 100,352 interface entries"
-    assert lines[2] == "  largest group: 49 joint states x 4 joint nodes = 196 interface entries"
+    assert lines[1] == ("  example11_3-1: 49 joint states x 2,048 joint nodes = 100,352 interface entries (a message "
+                        "has one per joint state and joint controller node)")
+    assert lines[2] == ("  largest group: 49 joint states x 4 joint nodes = 196 interface entries (the largest "
+                        "sub-network a reward factor needs)")
     assert lines[3] == "  12 groups by (agents, joint states, joint nodes, engine): 8 x (2, 7, 4, dense), " \
                        "4 x (2, 49, 4, sparse)"
     flat = dp.plan(dp.models.dectiger(), dp.random_policy(dp.models.dectiger(), 2, seed=0)).lines()

@@ -77,7 +77,8 @@ def test_the_plan_reports_engine_reason_sizes_and_what_was_passed_over():
                                                                                                4, 324)
     text = str(plan)
     assert text.splitlines()[0].startswith("engine sparse (auto): one state variable, kernel density")
-    assert "81 joint states x 4 joint nodes = 324 interface entries; kernel nonzeros" in text
+    assert "81 joint states x 4 joint nodes = 324 interface entries (a message" in text
+    assert "\n  kernel nonzeros: " in text and "(entries P(s', o | s, a) above zero" in text
     assert plan.passed_over == (("decomposed", "one reward factor"),)
     small = dp.plan(m, dp.random_policy(m, nodes=1, seed=0))
     assert small.name == "dense" and small.passed_over[1] == ("sparse", "81 interface entries < 300 (a dense LU is "

@@ -45,7 +45,7 @@ def env_with_repo():
 
 
 # -- the simulate command ----------------------------------------------------------------------
-SIMULATED = re.compile(r"^mean (\S+) \+- (\S+) \(stderr; (\d+) episodes, horizon (\d+)\)$")
+SIMULATED = re.compile(r"^mean (\S+) \+- (\S+) \(95% interval; (\d+) episodes, horizon (\d+)\)$")
 
 
 def test_simulate_command_prints_the_monte_carlo_value(tmp_path, capsys):
@@ -55,8 +55,8 @@ def test_simulate_command_prints_the_monte_carlo_value(tmp_path, capsys):
         code, out, err = run_main(["simulate", "dectiger", tmp_path / "listen.json", "--episodes", "50",
                                    "--discount", discount], capsys)
         assert code == 0 and err == ""
-        mean, stderr, episodes, h = SIMULATED.match(out.strip()).groups()
-        assert (int(episodes), int(h)) == (50, horizon) and float(stderr) < 1e-12  # every episode the same
+        mean, half, episodes, h = SIMULATED.match(out.strip()).groups()
+        assert (int(episodes), int(h)) == (50, horizon) and float(half) < 1e-12  # every episode the same
         assert mean == f"{-2 * (1 - discount**horizon) / (1 - discount):.6g}"
     code, out, _ = run_main(["simulate", "dectiger", tmp_path / "listen.json", "--horizon", "3"], capsys)
     assert code == 0 and SIMULATED.match(out.strip()).group(1) == f"{-2 * (1 + 0.9 + 0.81):.6g}" == "-5.42"
@@ -66,15 +66,16 @@ def test_simulate_command_prints_the_monte_carlo_value(tmp_path, capsys):
     policy.save(tmp_path / "random.json")
     code, out, _ = run_main(["simulate", "recycling", tmp_path / "random.json", "--episodes", "5000",
                              "--seed", "5"], capsys)
-    mean, stderr, episodes, h = SIMULATED.match(out.strip()).groups()
+    mean, half, episodes, h = SIMULATED.match(out.strip()).groups()
     exact = dp.evaluate(m, policy)
     lo, hi = m.reward_range()
     truncation = m.discount ** int(h) * max(abs(lo), abs(hi)) / (1 - m.discount)
-    assert int(episodes) == 5000 and 0 < float(stderr) < 1
-    assert abs(float(mean) - exact) <= 4 * float(stderr) + truncation
-    # The seed makes it reproducible: the API's numbers, printed.
+    assert int(episodes) == 5000 and 0 < float(half) < 1
+    assert abs(float(mean) - exact) <= 2 * float(half) + truncation
+    # The seed makes it reproducible: the API's numbers, printed; "+-" is the 95% interval's half-width,
+    # as in evaluate --episodes and the solve's estimate.
     api = dp.simulate(m, policy, episodes=5000, seed=5)
-    assert (mean, stderr) == (f"{api.mean:.6g}", f"{api.stderr:.3g}")
+    assert (mean, half) == (f"{api.mean:.6g}", f"{1.96 * api.stderr:.3g}")
 
 
 # -- without matplotlib -------------------------------------------------------------------------

@@ -15,7 +15,7 @@ Examples
 >>> m = dp.models.dectiger()
 >>> print(plan(m, dp.random_policy(m, nodes=2, seed=0)))
 engine dense (auto): 8 interface entries <= 4,096: one LU factorisation
-  dectiger: 2 joint states x 4 joint nodes = 8 interface entries
+  dectiger: 2 joint states x 4 joint nodes = 8 interface entries (a message has one per joint state and joint controller node)
   passed over: decomposed (one reward factor), sparse (kernel density 0.944 > 0.05)
 """
 
@@ -110,17 +110,20 @@ class Plan:
         """The report, line by line (see :meth:`__str__`)."""
         how = "auto" if self.method == "auto" else "forced"
         out = [f"engine {self.name} ({how}): {self.reason}"]
-        extra = "".join(f"; {k} {v:,}" for k, v in self.sizes.items() if k != "interface")
         out.append(f"  {self.model_name}: {self.joint_states:,} joint states x {self.joint_nodes:,} joint nodes = "
-                   f"{self.interface:,} interface entries{extra}")
+                   f"{self.interface:,} interface entries (a message has one per joint state and joint "
+                   "controller node)")
+        meanings = self.engine.size_meanings
+        out += [f"  {k}: {v:,}" + (f" ({meanings[k]})" if k in meanings else "")
+                for k, v in self.sizes.items() if k != "interface"]
         out += self.engine.describe()
         if not self.exact:
-            out.append("  its values are approximate (a solve reports decpomdp evaluate's value, with a Monte Carlo "
-                       "estimate where that is approximate too)")
+            out.append("  its values are approximate; the values a solve reports are decpomdp evaluate's, and "
+                       "where those are approximate too the solve adds a Monte Carlo estimate of the best policy")
         if self.groups:
             big = max(self.groups, key=lambda g: (g.plan.interface, g.plan.joint_states)).plan
             out.append(f"  largest group: {big.joint_states:,} joint states x {big.joint_nodes:,} joint nodes "
-                       f"= {big.interface:,} interface entries")
+                       f"= {big.interface:,} interface entries (the largest sub-network a reward factor needs)")
             if len(self.groups) <= max_groups:
                 for g in self.groups:
                     p = g.plan

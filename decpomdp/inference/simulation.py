@@ -16,12 +16,40 @@ from .scale import EvaluationError
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """Mean discounted return over episodes and its standard error."""
+    """Mean discounted return over episodes and its standard error.
+
+    Everywhere the library and the command line print ``mean +- h``, ``h`` is
+    :attr:`half_width`: the 95% interval's half-width, 1.96 standard errors.
+
+    Examples
+    --------
+    >>> r = SimulationResult(10.0, 0.5, 1000, 50)
+    >>> r.half_width, r.interval, r.describe()
+    (0.98, (9.02, 10.98), '10 +- 0.98 (95% interval; 1000 episodes, horizon 50)')
+    """
 
     mean: float
     stderr: float
     episodes: int
     horizon: int
+
+    #: Standard errors in the half-width of the printed (95%) interval.
+    Z95 = 1.96
+
+    @property
+    def half_width(self) -> float:
+        """Half the 95% interval: ``1.96 * stderr``."""
+        return self.Z95 * self.stderr
+
+    @property
+    def interval(self) -> tuple:
+        """The 95% interval ``(mean - half_width, mean + half_width)``."""
+        return (self.mean - self.half_width, self.mean + self.half_width)
+
+    def describe(self) -> str:
+        """``mean +- half_width (95% interval; episodes, horizon)``, as the command line prints it."""
+        return (f"{self.mean:.6g} +- {self.half_width:.3g} (95% interval; {self.episodes} episodes, "
+                f"horizon {self.horizon})")
 
 
 def sampling_order(factors, known) -> list:

@@ -159,6 +159,27 @@ class Context:
         return dataclasses.replace(self, **changes)
 
 
+def describe_planner(planner, name: str, model, settings) -> str:
+    """What a restart of ``planner`` starts from and does, in words: the planner's own
+    ``describe(model, settings)`` where it has one, else ``planner 'name'``.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> describe_planner(lambda context: None, "mine", dp.models.dectiger(), dp.Settings())
+    "planner 'mine'"
+    """
+    describe = getattr(planner, "describe", None)
+    return describe(model, settings) if callable(describe) else f"planner {name!r}"
+
+
+def sizes_note(planner, model, settings) -> str | None:
+    """Why ``planner``'s controllers may not have ``Settings.nodes`` nodes (its own
+    ``sizes_note(model, settings)``), or None where it says nothing."""
+    note = getattr(planner, "sizes_note", None)
+    return note(model, settings) if callable(note) else None
+
+
 def _where(exc: BaseException) -> str:
     frames = traceback.extract_tb(exc.__traceback__)
     if not frames:

@@ -225,3 +225,7 @@ def baseline_planner(context) -> JointPolicy:
     ('baseline', True)
     """
     return baseline_policy(context.model)
+
+
+baseline_planner.describe = lambda model, settings: "the model family's hand-written policy"
+baseline_planner.sizes_note = lambda model, settings: "a hand-written policy has the sizes it is written with"

@@ -23,6 +23,13 @@ def em_run(context, start) -> RunResult:
                   on_state=context.on_state, clock=context.clock, seed=context.seed, restart=context.restart)
 
 
+def _nodes(nodes) -> str:
+    """``2 nodes`` (every agent) or ``2, 3 nodes`` (per agent)."""
+    if isinstance(nodes, int):
+        return f"{nodes} node{'s' if nodes != 1 else ''}"
+    return f"{', '.join(map(str, nodes))} nodes"
+
+
 def _named(run: RunResult, name: str) -> RunResult:
     run.planner = name
     return run
@@ -43,6 +50,10 @@ class EMPlanner:
     """
 
     name = "em"
+
+    def describe(self, model, settings) -> str:
+        """What a restart of this planner starts from and does (the solve's restart lines)."""
+        return f"EM from a random Moore controller of {_nodes(settings.nodes)}"
 
     def start(self, context):
         return None if context.state is not None else random_policy(context.model, context.settings.nodes,
@@ -68,6 +79,9 @@ class ImprovePlanner(EMPlanner):
 
     name = "improve"
 
+    def describe(self, model, settings) -> str:
+        return super().describe(model, settings) + ", then rounding and greedy sweeps"
+
     def __call__(self, context) -> RunResult:
         run = em_run(context, self.start(context))
         if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
@@ -91,6 +105,16 @@ class MealyPlanner:
 
     nodes: int | None = None
     name = "mealy"
+
+    def describe(self, model, settings) -> str:
+        return f"EM from a random Mealy controller of {_nodes(settings.nodes if self.nodes is None else self.nodes)}"
+
+    def sizes_note(self, model, settings) -> str | None:
+        """Why its controllers' sizes are not ``Settings.nodes``, where they are not."""
+        if self.nodes is None:
+            return None
+        return (f"this Mealy start has {_nodes(self.nodes)} whatever the nodes asked (a Mealy node also "
+                "acts on the last observation, so it needs fewer nodes)")
 
     def __call__(self, context) -> RunResult:
         start = None

@@ -73,6 +73,14 @@ class OpenLoopPlanner:
 
     name = "open-loop"
 
+    def describe(self, model, settings) -> str:
+        """What a restart of this planner starts from and does (the solve's restart lines)."""
+        return "the best one-node (open-loop) policy, then greedy sweeps and growth"
+
+    def sizes_note(self, model, settings) -> str | None:
+        """Why its controllers' sizes are not ``Settings.nodes``."""
+        return "it starts from one node and adds nodes only while the value rises, up to the nodes asked"
+
     def __call__(self, context) -> RunResult:
         policy, value = best_open_loop(context.model, context.discount, context.engines)
         scale = reward_scale(context.model, context.discount)

@@ -84,10 +84,28 @@ class PeriodicPlanner:
     name = "periodic"
 
     def width(self, context) -> int:
-        width = width_of(context.settings.nodes) + self.extra
-        while width > 1 and width ** context.model.n_agents > MAX_JOINT_TREES:
+        return self.width_for(context.model, context.settings)
+
+    def width_for(self, model, settings) -> int:
+        """The layers' width: the largest of ``Settings.nodes`` plus ``extra``, narrower where
+        ``width ** agents`` joint trees would exceed :data:`MAX_JOINT_TREES`."""
+        width = width_of(settings.nodes) + self.extra
+        while width > 1 and width ** model.n_agents > MAX_JOINT_TREES:
             width -= 1
         return width
+
+    def describe(self, model, settings) -> str:
+        """What a restart of this planner starts from and does (the solve's restart lines)."""
+        return (f"a periodic controller of {self.layers} layers of {self.width_for(model, settings)} nodes from an "
+                "MBDP search, then EM and greedy sweeps")
+
+    def sizes_note(self, model, settings) -> str | None:
+        """Why its controllers' sizes are not ``Settings.nodes``."""
+        width = self.width_for(model, settings)
+        return (f"a periodic controller has layers x width nodes, here {self.layers} x {width} = "
+                f"{self.layers * width}" + (f" (the width is the nodes asked{' + ' + str(self.extra) if self.extra else ''}"
+                                             + (", narrowed for the number of agents" if
+                                                width < width_of(settings.nodes) + self.extra else "") + ")"))
 
     def __call__(self, context) -> RunResult:
         model = context.model

@@ -111,7 +111,7 @@ def result_document(result, model, spec=None, settings=None) -> dict:
     if result.estimate is not None:
         e = result.estimate
         extra["estimate"] = {"mean": e.mean, "stderr": e.stderr,
-                             "interval": [e.mean - 1.96 * e.stderr, e.mean + 1.96 * e.stderr],
+                             "interval": list(e.interval),
                              "episodes": e.episodes, "horizon": e.horizon,
                              "seed": settings.seed if settings is not None else None}
     return result.policy.to_dict(model.discount, **extra)

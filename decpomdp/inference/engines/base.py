@@ -144,6 +144,8 @@ class Engine:
     exact: ClassVar[bool] = True
     #: Whether :meth:`value_function` gives ``V(X)`` over the whole interface.
     gives_value_table: ClassVar[bool] = False
+    #: What each of :meth:`sizes`' numbers counts, in words (the plan's report prints them).
+    size_meanings: ClassVar[dict] = {}
 
     def __init__(self, model, policy):
         self.model = model

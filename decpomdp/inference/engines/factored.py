@@ -128,6 +128,11 @@ class FactoredEngine(Engine):
         """The approximate ``V(b0)``: Theorem 1's value of the forward likelihood under ``scale``."""
         return scale.value(self.network.likelihood(self.network.tables(policy), scale.span, scale.gamma))
 
+    size_meanings = {"clusters": "the forward messages keep one distribution per cluster",
+                     "largest cluster": "entries of the largest cluster's distribution",
+                     "largest reward scope": "entries of the largest reward factor's table (its variables' joint "
+                                             "values)"}
+
     def sizes(self) -> dict:
         net = self.network
         return {"clusters": len(self.clusters), "largest cluster": max(net.cluster_sizes),
@@ -137,4 +142,4 @@ class FactoredEngine(Engine):
         """Lines naming the clusters (the first ``limit``, then how many more)."""
         shown = " ".join("{" + ",".join(c) + "}" for c in self.clusters[:limit])
         more = len(self.clusters) - limit
-        return [f"  clusters: {shown}" + (f" ... and {more} more" if more > 0 else "")]
+        return [f"  the clusters: {shown}" + (f" ... and {more} more" if more > 0 else "")]

@@ -313,6 +313,9 @@ class SparseEngine(Engine):
             workspace = self._local.workspace = chain.workspace()
         return chain.matrices(t, workspace)
 
+    size_meanings = {"kernel nonzeros": "entries P(s', o | s, a) above zero, the sparse kernel's",
+                     "reachable state pairs": "pairs (s, s') one step can reach: the joint chain's blocks"}
+
     def sizes(self) -> dict:
         k = self.network.kernel
         return {"kernel nonzeros": k.size, "reachable state pairs": self.network.chain.n_blocks}
