@@ -26,7 +26,8 @@ import time
 import warnings
 from pathlib import Path
 
-from .controllers import JointPolicy, PolicyError, random_policy
+from .controllers import FSC, JointPolicy, Mealy, PolicyError, random_policy
+from .controllers.periodic import periodic_width
 from .controllers.joint import file_notes
 from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot, DBN_SIZE
 from .em import ACCELERATORS
@@ -36,8 +37,8 @@ from .inference.clusters import parse_clusters
 from .models import registry as models
 from .planners import PlannerError
 from .plot import plot_result
-from .solver import (Checkpointer, Execution, Settings, algorithm_names, load_checkpoint, read_result, solve,
-                     write_result)
+from .solver import (TIME_LIMIT_RESTARTS, Checkpointer, Execution, Settings, algorithm_names, describe_restart,
+                     load_checkpoint, read_result, solve, write_result)
 
 #: Exit status for bad input (unreadable file, malformed model or policy).
 EXIT_INPUT = 2
@@ -148,30 +149,59 @@ def _nodes(text: str):
     return parts[0] if len(parts) == 1 else tuple(parts)
 
 
+#: A plain progress line at least this often (seconds), whatever ``--every`` says.
+PROGRESS_SECONDS = 5.0
+
+
+def _phases(history) -> str:
+    """``em 31, polish 1, sweep 2``: the records of each phase, in the order they came."""
+    counts: dict = {}
+    for r in history:
+        counts[r.phase] = counts.get(r.phase, 0) + 1
+    return ", ".join(f"{phase} {n}" for phase, n in counts.items())
+
+
 class _Progress:
     """A solve's progress: a tqdm bar on a terminal, plain lines otherwise, or nothing.
 
-    Plain lines go to stdout, one every ``every`` iterations of each restart
-    and one per finished restart::
+    Each restart announces its planner and start when its first record comes,
+    and ends with a line of its value, its phases (records per phase) and why
+    it stopped.  Plain lines go to stdout, one every ``every`` records of a
+    restart, one where the phase changes and one at least every
+    :data:`PROGRESS_SECONDS`::
 
-        restart 2 iteration 300: value -21.53 likelihood 0.8102 best -20.37
+        restart 1 starts: periodic, a periodic controller of 3 layers of 2 nodes from an MBDP search, then ...
+        restart 1 iteration 1 (em): value 25.24711474 likelihood 0.7212512921 best 31.4960629921
+        restart 1: value 30.30587025 after 42 E-steps; records mbdp 1, em 40, sweep 1 (periodic, tolerance)
+
+    ``iteration`` is the record's index in the restart's history (the result
+    file's), its phase in parentheses.  The bar counts restarts and shows no
+    estimate of the time left: restarts of different planners take very
+    different times.
     """
 
-    def __init__(self, mode: str, restarts: int, every: int, done: int = 0, name: str = ""):
+    def __init__(self, mode: str, restarts: int | None, every: int, done: int = 0, name: str = "", describe=None,
+                 seconds: float | None = None, clock=time.perf_counter):
         self.mode, self.every = mode, every
+        self.seconds = PROGRESS_SECONDS if seconds is None else seconds
+        self.describe, self.clock = describe, clock
         self.best = float("-inf")
         self.last = None
         self.last_printed = None
         self.bar = None
         self._shown = 0.0
+        self._line_at = clock()
+        self._phase: dict = {}
         if mode == "bar":
             from tqdm import tqdm
 
+            form = ("{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} restarts [{elapsed}{postfix}]"
+                    if restarts is not None else "{desc}: {n_fmt} restarts [{elapsed}{postfix}]")
             self.bar = tqdm(total=restarts, initial=done, desc=name, unit="restart", file=sys.stderr,
-                            dynamic_ncols=True)
+                            dynamic_ncols=True, bar_format=form)
 
     def status(self, k, record) -> str:
-        return (f"restart {k} iteration {record.iteration}: value {record.value:.10g} "
+        return (f"restart {k} iteration {record.iteration} ({record.phase}): value {record.value:.10g} "
                 f"likelihood {record.likelihood:.10g} best {self.best:.12g}")
 
     def say(self, message: str) -> None:
@@ -183,20 +213,27 @@ class _Progress:
             print(message, flush=True)
 
     def record(self, k, record) -> None:
+        if k not in self._phase and self.describe is not None:
+            start = self.describe(k)
+            self.say(f"restart {k} starts: {start.name}, {start.text}")
+        changed = self._phase.get(k) != record.phase
+        self._phase[k] = record.phase
         self.best = max(self.best, record.value)
         self.last = (k, record)
+        now = self.clock()
         if self.mode == "lines":
-            if self.every and record.iteration % self.every == 0:
+            due = self.every and record.iteration % self.every == 0
+            if due or changed or now - self._line_at >= self.seconds:
                 print(self.status(k, record), flush=True)
                 self.last_printed = self.last
+                self._line_at = now
         elif self.bar is not None:
-            now = time.perf_counter()
             if now - self._shown >= 0.1:
                 self._shown = now
                 self.bar.set_postfix_str(self.short(k, record), refresh=True)
 
     def short(self, k, record) -> str:
-        return (f"restart {k} it {record.iteration} value {record.value:.7g} "
+        return (f"restart {k} it {record.iteration} {record.phase} value {record.value:.7g} "
                 f"lik {record.likelihood:.7g} best {self.best:.8g}")
 
     def restart_done(self, k, run) -> None:
@@ -205,7 +242,8 @@ class _Progress:
             if self.last is not None:
                 self.bar.set_postfix_str(self.short(*self.last), refresh=False)
             self.bar.update(1)
-        self.say(f"restart {k}: value {run.value:.10g} after {run.e_steps} E-steps ({run.planner}, {run.stopped})")
+        self.say(f"restart {k}: value {run.value:.10g} after {run.e_steps} E-steps; records {_phases(run.history)} "
+                 f"({run.planner}, {run.stopped})")
 
     def close(self, interrupted: bool) -> None:
         if self.bar is not None:
@@ -215,6 +253,33 @@ class _Progress:
         # "best" printed is the best of the policy written.
         if interrupted and self.mode == "lines" and self.last is not None and self.last_printed is not self.last:
             print(self.status(*self.last), flush=True)
+
+
+def _kind(c) -> str:
+    """A controller's kind in words: Moore, periodic Moore (layers x width), Mealy, ..."""
+    if isinstance(c, Mealy):
+        return "Mealy"
+    if isinstance(c, FSC):
+        width = periodic_width(c)
+        return f"periodic Moore ({c.size // width} layers x {width})" if width else "Moore"
+    return type(c).__name__
+
+
+def _summary(result, model, settings) -> list:
+    """The lines saying where the best policy came from, what it is and why its sizes are what they are."""
+    best = result.best
+    start = describe_restart(model, settings, best.restart, best.planner)
+    kinds = sorted({_kind(c) for c in best.policy.controllers})
+    sizes = [c.size for c in best.policy.controllers]
+    asked = [settings.nodes] * model.n_agents if isinstance(settings.nodes, int) else list(settings.nodes)
+    what = (f"{' and '.join(kinds)} controllers, " + (f"{sizes[0]} node{'s' if sizes[0] != 1 else ''} each"
+                                                      if len(set(sizes)) == 1 else f"nodes {_sizes(sizes)}"))
+    lines = [f"best policy: restart {best.restart}, {start.name}: {start.text}",
+             f"  its controllers: {what}"]
+    if sizes != asked:
+        why = start.sizes or f"the planner {start.name!r} made them so"
+        lines[-1] += f"; not the {asked[0] if len(set(asked)) == 1 else _sizes(asked)} nodes asked: {why}"
+    return lines
 
 
 class _Stop:
@@ -332,12 +397,20 @@ def _solve(args, stop) -> int:
     # solve reuses it); an engine that cannot be built is refused here, before the work.
     solve_plan = plan(model, random_policy(model, settings.nodes, seed=0), settings.method, settings.clusters)
     mode = _progress_mode(args)
-    progress = _Progress(mode, settings.restarts, args.every, done=len(ck.finished) if ck else 0,
-                         name=model.name)
+    # Restarts not given, a time limit: as many restarts as the time allows (TIME_LIMIT_RESTARTS at most).
+    until_limit = args.time_limit is not None and settings.restarts == TIME_LIMIT_RESTARTS and (
+        args.restarts is None)
+    progress = _Progress(mode, None if until_limit else settings.restarts, args.every,
+                         done=len(ck.finished) if ck else 0, name=model.name,
+                         describe=lambda k: describe_restart(model, settings, k))
     where = [f"{args.workers} workers"] if args.workers > 1 else []
     where += [f"Dask scheduler {args.scheduler}"] if args.scheduler else []
+    restarts = (f"restarts until the time limit ({args.time_limit:g} s)" if until_limit else
+                f"{settings.restarts} restarts" + (f" or the time limit ({args.time_limit:g} s)"
+                                                   if args.time_limit is not None else ""))
+    nodes = settings.nodes if isinstance(settings.nodes, int) else _sizes(list(settings.nodes))
     progress.say(f"solving {model.name}: {model.n_agents} agents, {model.n_states} states, "
-                 f"{settings.nodes} nodes, {settings.restarts} restarts, seed {settings.seed}, "
+                 f"{nodes} nodes, {restarts}, seed {settings.seed}, algorithm {settings.algorithm}, "
                  f"discount {model.discount:g}" + (f" ({', '.join(where)})" if where else ""))
     if mode != "none":
         for line in solve_plan.lines():
@@ -389,12 +462,18 @@ def _solve(args, stop) -> int:
               + (f"; state saved to {ck_path} (continue with --resume {ck_path})" if ck_path else ""),
               file=sys.stderr)
         return EXIT_INTERRUPTED
+    for line in _summary(result, model, settings):
+        progress.say(line)
+    if args.time_limit is not None:
+        ran = len(result.runs)
+        progress.say(f"{ran} restart{'s' if ran != 1 else ''} ran until the time limit ({args.time_limit:g} s)"
+                     if until_limit else f"{ran} of the {settings.restarts} restarts ran within the time limit "
+                     f"({args.time_limit:g} s)")
     progress.say(f"best value {result.value:.10g}" + ("" if result.exact else " (approximate: the factored engine)")
                  + (f", policy written to {args.out}" if args.out else ""))
     if result.estimate is not None:
         e = result.estimate
-        progress.say(f"simulated value {e.mean:.6g} +- {1.96 * e.stderr:.3g} (95% interval; {e.episodes} episodes, "
-                     f"seed {settings.seed})")
+        progress.say(f"simulated value {e.describe()[:-1]}, seed {settings.seed})")
     return 0
 
 

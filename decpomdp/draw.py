@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .controllers import FSC, Mealy
-from .controllers.periodic import periodic_mask
+from .controllers.periodic import periodic_width
 from .dbn import base_name, is_next
 from .plot import figure, save_figure
 
@@ -562,28 +562,6 @@ def policy_dot(policy, model=None, threshold: float = DEFAULT_THRESHOLD) -> str:
     return "\n".join(lines) + "\n"
 
 
-def periodic_width(c, threshold: float = DEFAULT_THRESHOLD):
-    """The width of the layers of a periodic controller, as drawn (edges of probability at
-    least ``threshold``), or None where ``c`` is not periodic with two layers or more.
-
-    Examples
-    --------
-    >>> import decpomdp as dp
-    >>> from decpomdp.controllers.periodic import periodic_fsc
-    >>> periodic_width(periodic_fsc(3, 2, actions=3, observations=2)), periodic_width(dp.FSC.uniform(2, 3, 2))
-    (2, None)
-    """
-    if not isinstance(c, FSC) or _is_mealy(c):
-        return None
-    drawn, starts = c.lam >= threshold, c.nu >= threshold
-    for width in range(1, c.size // 2 + 1):
-        if c.size % width or starts[width:].any():
-            continue
-        if not (drawn & ~periodic_mask(c.size // width, width, c.lam.shape[1])).any():
-            return width
-    return None
-
-
 def controller_layers(c, threshold: float = DEFAULT_THRESHOLD) -> list:
     """The columns of a controller's picture: a periodic controller's layers; otherwise the
     start nodes, then each node at its distance from them along edges of probability at least
@@ -598,7 +576,7 @@ def controller_layers(c, threshold: float = DEFAULT_THRESHOLD) -> list:
     >>> controller_layers(dp.FSC.deterministic([0, 1, 0], [[1, 2], [0, 0], [2, 2]], 2))
     [[0], [1, 2]]
     """
-    width = periodic_width(c, threshold)
+    width = periodic_width(c, threshold) if not _is_mealy(c) else None
     if width is not None:
         return [list(range(k, k + width)) for k in range(0, c.size, width)]
     reach = (c.lam >= threshold).any(axis=1)  # (n, n')

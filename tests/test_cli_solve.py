@@ -20,7 +20,7 @@ from decpomdp.em import run_em
 
 REPO = Path(__file__).resolve().parent.parent
 MODEL = dp.models.dectiger()
-LINE = re.compile(r"^restart (\d+) iteration (\d+): value (\S+) likelihood (\S+) best (\S+)$")
+LINE = re.compile(r"^restart (\d+) iteration (\d+) \((\S+)\): value (\S+) likelihood (\S+) best (\S+)$")
 
 
 def start_solve(*args, cwd):
@@ -62,12 +62,12 @@ def test_sigint_mid_run_writes_the_best_policy_reported(tmp_path):
     proc = start_solve("dectiger", "--nodes", "4", "--restarts", "50", "--tol", "-1", "--max-iter", "3000",
                        "--every", "20", "--accelerate", "none", "--algorithm", "em", "--out", "best.json",
                        cwd=tmp_path)
-    lines, err = signal_when(proc, r"^restart 1 iteration 60:", signal.SIGINT)
+    lines, err = signal_when(proc, r"^restart 1 iteration 60 ", signal.SIGINT)
     assert proc.returncode == cli.EXIT_INTERRUPTED == 130
     assert "SIGINT: stopping after the current iteration" in err
     reported = float(re.search(r"best policy so far has value (\S+) \(restart", err).group(1))
     progress = [LINE.match(line) for line in lines if LINE.match(line)]
-    bests = [float(m.group(5)) for m in progress]
+    bests = [float(m.group(6)) for m in progress]
     assert bests and bests == sorted(bests)  # "best" never goes down
     # The last progress line (printed on the way out) shows the best so far.
     assert reported == pytest.approx(bests[-1], rel=1e-10)
@@ -90,7 +90,7 @@ def test_sigterm_then_resume_continues_the_uninterrupted_trajectory(tmp_path):
                 "--algorithm", "em"]
     proc = start_solve("dectiger", *settings, "--every", "10", "--checkpoint", "ck.json", "--checkpoint-every", "7",
                        cwd=tmp_path)
-    _, err = signal_when(proc, r"^restart 0 iteration 10:", signal.SIGTERM)
+    _, err = signal_when(proc, r"^restart 0 iteration 10 ", signal.SIGTERM)
     assert proc.returncode == 130 and "interrupted by SIGTERM" in err and "--resume ck.json" in err
     ck = json.loads((tmp_path / "ck.json").read_text())
     assert ck["finished"] == [] and [p["restart"] for p in ck["partial"]] == [0]
@@ -103,7 +103,7 @@ def test_sigterm_then_resume_continues_the_uninterrupted_trajectory(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "decpomdp.cli", "solve", "--resume", "ck.json", "--out",
                              "resumed.json", "--every", "10"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, bufsize=1)
-    lines, err = signal_when(proc, r"^restart 0 iteration \d+:", signal.SIGTERM)
+    lines, err = signal_when(proc, r"^restart 0 iteration \d+ ", signal.SIGTERM)
     assert proc.returncode == 130 and "interrupted by SIGTERM" in err
     assert any(line.startswith("resuming ck.json: 0 restarts finished, 1 in progress") for line in lines)
     second = load_checkpoint(tmp_path / "ck.json").partial[0]
@@ -153,7 +153,8 @@ def test_plain_progress_lines_and_quiet(tmp_path, capsys):
     matches = [LINE.match(line) for line in out.splitlines() if LINE.match(line)]
     assert [(int(m.group(1)), int(m.group(2))) for m in matches] == [(0, 0), (0, 10), (0, 20), (1, 0), (1, 10),
                                                                       (1, 20)]
-    assert re.search(r"^restart 1: value \S+ after 21 E-steps \(em, max_iter\)$", out, re.M)
+    assert {m.group(3) for m in matches} == {"em"}
+    assert re.search(r"^restart 1: value \S+ after 21 E-steps; records em 21 \(em, max_iter\)$", out, re.M)
     code, out, err = run_main(["solve", "dectiger", "--nodes", "2", "--restarts", "1", "--max-iter", "5",
                                "--quiet"], capsys)
     assert (code, out, err) == (0, "", "")

@@ -309,7 +309,7 @@ def test_ctrl_c_with_workers_writes_the_best_policy_and_leaves_no_worker(tmp_pat
         lines = []
         for line in proc.stdout:
             lines.append(line)
-            if re.match(r"^restart \d+ iteration [1-9]\d*:", line):
+            if re.match(r"^restart \d+ iteration [1-9]\d* ", line):
                 proc.send_signal(signal.SIGINT)
                 break
         out, err = proc.communicate(timeout=120)
@@ -325,7 +325,7 @@ def test_ctrl_c_with_workers_writes_the_best_policy_and_leaves_no_worker(tmp_pat
     assert dp.evaluate(dp.models.dectiger(), policy) == pytest.approx(reported, rel=1e-10, abs=1e-10)
     assert all(r["stopped"] == "interrupted" for r in doc["runs"]) and doc["runs"]
     # The best of every E-step (Theorem 1 values) of the runs that reached the caller.
-    progress = [float(x) for x in re.findall(r"^restart \d+ iteration \d+: .* best (\S+)$", "".join(lines) + out, re.M)]
+    progress = [float(x) for x in re.findall(r"^restart \d+ iteration \d+ \(\S+\): .* best (\S+)$", "".join(lines) + out, re.M)]
     assert progress and reported >= max(progress) - 1e-9
     assert reported == pytest.approx(max(v for r in doc["runs"] for v in r["history"]["value"]), rel=1e-10)
     # The workers went with the solve.

@@ -230,3 +230,23 @@ def check_periodic(fsc: FSC, width: int) -> int:
         raise PolicyError(f"not periodic with width {width}: lam[{n}][{o}][{m}] = {float(fsc.lam[n, o, m])!r}, but node {n} "
                           f"(layer {n // width}) may only move to layer {(n // width + 1) % layers}")
     return layers
+
+
+def periodic_width(c, threshold: float = 0.0):
+    """The narrowest width with which ``c`` is periodic with two layers or more (only moves and
+    starts of probability above ``threshold`` counted), or None where there is none.
+
+    Examples
+    --------
+    >>> periodic_width(periodic_fsc(3, 2, actions=3, observations=2)), periodic_width(FSC.uniform(2, 3, 2))
+    (2, None)
+    """
+    if not isinstance(c, FSC):
+        return None
+    drawn, starts = c.lam > threshold, c.nu > threshold
+    for width in range(1, c.size // 2 + 1):
+        if c.size % width or starts[width:].any():
+            continue
+        if not (drawn & ~periodic_mask(c.size // width, width, c.lam.shape[1])).any():
+            return width
+    return None

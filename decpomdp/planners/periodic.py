@@ -13,6 +13,8 @@ tables do not fit (or has too many agents for the search) gets the
 
 from __future__ import annotations
 
+import copy
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,9 +125,13 @@ class PeriodicPlanner:
         start = None
         if context.state is None:
             start = JointPolicy([smoothed(c, width) for c in search.policy.controllers])
-        run = em_run(context, start)
+        # EM's records are reported at their place in this run's history, after the search's.
+        after = copy.copy(context)  # the same generator, unlike Context.fresh
+        after.callback = (None if context.callback is None else
+                          lambda record, policy: context.callback(record.renumbered(record.iteration + 1), policy))
+        run = em_run(after, start)
         if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
-            run = improve_run(context, run)
+            run = improve_run(after, run)
         history = [first] + [r.renumbered(1 + i) for i, r in enumerate(run.history)]
         kept = run.value >= search.value or run.interrupted
         return RunResult(policy=run.policy if kept else search.policy, value=run.value if kept else search.value,

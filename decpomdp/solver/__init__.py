@@ -11,7 +11,7 @@ from .checkpoint import DEFAULT_CHECKPOINT_EVERY, Checkpoint, CheckpointError, C
 from .document import read_result, result_document, result_runs, write_result
 from .restarts import restart_seed, restart_seeds, run_restart, start_policy
 from .results import SolveResult
-from .schedules import SCHEDULES, algorithm_names, schedule_for
+from .schedules import SCHEDULES, RestartStart, algorithm_names, describe_restart, schedule_for
 from .settings import TIME_LIMIT_RESTARTS, Execution, Settings, SettingsError
 from .solve import resume, solve
 
@@ -21,12 +21,14 @@ __all__ = [
     "Checkpointer",
     "DEFAULT_CHECKPOINT_EVERY",
     "Execution",
+    "RestartStart",
     "SCHEDULES",
     "Settings",
     "SettingsError",
     "SolveResult",
     "TIME_LIMIT_RESTARTS",
     "algorithm_names",
+    "describe_restart",
     "load_checkpoint",
     "read_result",
     "restart_seed",

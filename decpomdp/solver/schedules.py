@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from ..em.options import SettingsError
 from ..planners import (ImprovePlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner, PlannerError, get_planner,
                         planner_names)
+from ..planners.base import describe_planner, sizes_note
 from ..planners.periodic import CHEAP, interface_entries
 from ..planners.registry import reserve
 
@@ -97,6 +98,37 @@ def schedule_for(algorithm: str):
     if algorithm in SCHEDULES:
         return SCHEDULES[algorithm]
     return Every(algorithm, get_planner(algorithm))
+
+
+@dataclass(frozen=True)
+class RestartStart:
+    """What restart ``k`` of a solve runs, in words: the planner's ``name``, what it starts from
+    and does (``text``), and why its controllers' sizes may differ from ``Settings.nodes``
+    (``sizes``; None where the planner says nothing)."""
+
+    name: str
+    text: str
+    sizes: str | None = None
+
+
+def describe_restart(model, settings, k: int, ran: str | None = None) -> RestartStart:
+    """Restart ``k``'s planner and start in words, by the schedule of ``settings.algorithm``
+    (``ran``: the name the restart's run gives, where the planner handed it to another).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m, s = dp.models.dectiger(), dp.Settings(nodes=2)
+    >>> [describe_restart(m, s, k).text for k in (0, 2)]
+    ['EM from a random Moore controller of 2 nodes, then rounding and greedy sweeps', 'EM from a random Mealy controller of 1 node']
+    """
+    name, planner = schedule_for(settings.algorithm).planner_for(model, settings, k)
+    if ran is not None and ran != name:
+        try:
+            name, planner = ran, get_planner(ran)
+        except PlannerError:
+            name, planner = ran, None
+    return RestartStart(name, describe_planner(planner, name, model, settings), sizes_note(planner, model, settings))
 
 
 def algorithm_names() -> list:

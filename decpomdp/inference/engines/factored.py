@@ -130,8 +130,8 @@ class FactoredEngine(Engine):
 
     size_meanings = {"clusters": "the forward messages keep one distribution per cluster",
                      "largest cluster": "entries of the largest cluster's distribution",
-                     "largest reward scope": "entries of the largest reward factor's table (its variables' joint "
-                                             "values)"}
+                     "largest reward scope": "entries of the largest reward factor's table, one per joint value of "
+                                             "its variables"}
 
     def sizes(self) -> dict:
         net = self.network
