@@ -29,7 +29,7 @@ from pathlib import Path
 from .controllers import FSC, JointPolicy, Mealy, PolicyError, random_policy
 from .controllers.periodic import periodic_width
 from .controllers.joint import file_notes
-from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot, DBN_SIZE
+from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot
 from .em import ACCELERATORS
 from .files import check_writable
 from .inference import METHODS, evaluate, plan, simulate
@@ -488,6 +488,7 @@ def _cmd_plot(args) -> int:
     except ImportError as exc:
         print(f"decpomdp plot: error: needs matplotlib (pip install 'decpomdp[plot]'): {exc}", file=sys.stderr)
         return EXIT_DEPENDENCY
+    print(f"figure written to {args.out}")
     return 0
 
 
@@ -531,7 +532,7 @@ def _cmd_draw(args) -> int:
         model = models.get(args.target)
         if fmt == "dot":
             return _write_text(args.out, dbn_dot(model))
-        size = _size(args) if args.width and args.height else DBN_SIZE
+        size = _size(args) if args.width and args.height else None
         render = lambda: draw_dbn(model, args.out, size=size, dpi=args.dpi)  # noqa: E731
     try:
         render()
@@ -539,6 +540,7 @@ def _cmd_draw(args) -> int:
         print(f"decpomdp draw: error: needs matplotlib (pip install 'decpomdp[plot]'), or write DOT with "
               f"-o FILE.dot: {exc}", file=sys.stderr)
         return EXIT_DEPENDENCY
+    print(f"figure written to {args.out}")
     return 0
 
 
@@ -675,8 +677,10 @@ interruption:
                                                  "(default: the result file's \"model\")")
     p.add_argument("--threshold", type=float, default=0.01,
                    help="leave out actions and edges below this probability (default 0.01)")
-    p.add_argument("--width", type=int, default=None, help="pixels (default 900 for a DBN, 600 per agent)")
-    p.add_argument("--height", type=int, default=None, help="pixels (default 600)")
+    p.add_argument("--width", type=int, default=None, help="pixels (default, with --height: as large as the "
+                                                           "picture's layout needs)")
+    p.add_argument("--height", type=int, default=None, help="pixels (with --width; the fonts shrink where the "
+                                                            "layout does not fit)")
     p.add_argument("--dpi", type=int, default=100, help="resolution (default 100)")
     p.set_defaults(func=_cmd_draw)
 

@@ -39,8 +39,43 @@ def save_figure(fig, path, dpi: int = DEFAULT_DPI) -> None:
     fig.savefig(path, dpi=dpi)
 
 
+def phase_changes(phases) -> list:
+    """The indices where a run's phase changes (a new start or step inside the restart), with
+    the new phase.
+
+    Examples
+    --------
+    >>> phase_changes(["mbdp", "em", "em", "sweep"])
+    [(1, 'em'), (3, 'sweep')]
+    """
+    return [(i, p) for i, (q, p) in enumerate(zip(phases, phases[1:]), start=1) if p != q]
+
+
+def run_label(run) -> str:
+    """A run's legend entry: its restart, its planner and its phases in order (``restart 1:
+    periodic, mbdp > em > sweep``).
+
+    Examples
+    --------
+    >>> run_label({"restart": 1, "planner": "periodic", "phase": ["mbdp", "em", "em", "sweep"], "best": True})
+    'restart 1: periodic, mbdp > em > sweep (best)'
+    """
+    phases = " > ".join(dict.fromkeys(run["phase"]))
+    who = f"{run['planner']}, {phases}" if run.get("planner") else phases
+    return f"restart {run['restart']}: {who}" + (" (best)" if run["best"] else "")
+
+
+#: Markers of the phases where a run's phase changes (others: a plain dot).
+PHASE_MARKERS = {"em": "v", "mbdp": "s", "polish": "D", "sweep": "^", "grow": "P", "open-loop": "o"}
+
+
 def plot_result(result, path=None, *, size=DEFAULT_SIZE, dpi: int = DEFAULT_DPI, title: str | None = None):
-    """Value and likelihood against iteration and against time, a line per restart.
+    """Value and likelihood against iteration and against each restart's own time, a line per restart.
+
+    A restart may hold several phases (a periodic start's MBDP search, then
+    EM from it, then sweeps): a marker shows where each new phase begins, so
+    a fall of the value there (EM from a new start) is told apart from EM,
+    which never lowers the likelihood within a phase.
 
     Parameters
     ----------
@@ -58,8 +93,9 @@ def plot_result(result, path=None, *, size=DEFAULT_SIZE, dpi: int = DEFAULT_DPI,
     -------
     matplotlib.figure.Figure
         Four panels: value/iteration, value/seconds, likelihood/iteration,
-        likelihood/seconds.  The best run is drawn thick and dark, the
-        others thin.
+        likelihood/seconds; the seconds are each restart's since its first
+        record.  The best run is drawn thick and dark, the others thin; the
+        legend names each restart's planner and phases.
 
     Examples
     --------
@@ -67,7 +103,7 @@ def plot_result(result, path=None, *, size=DEFAULT_SIZE, dpi: int = DEFAULT_DPI,
     >>> r = dp.solve(dp.models.dectiger(), nodes=2, restarts=3, max_iter=20)
     >>> fig = plot_result(r, size=(600, 400))
     >>> [ax.get_xlabel() for ax in fig.axes]
-    ['iteration', 'seconds', 'iteration', 'seconds']
+    ['iteration', "seconds since the restart's first record", 'iteration', "seconds since the restart's first record"]
     """
     doc = None
     if isinstance(result, (str, Path)):
@@ -78,23 +114,35 @@ def plot_result(result, path=None, *, size=DEFAULT_SIZE, dpi: int = DEFAULT_DPI,
     fig = figure(size, dpi)
     axes = fig.subplots(2, 2, sharex="col")
     colours = _colours(len(runs))
+    marked = set()
     for run, colour in zip(runs, colours):
         style = dict(lw=2.2, color="black", zorder=3) if run["best"] else dict(lw=0.9, color=colour, alpha=0.8)
-        label = f"restart {run['restart']}" + (" (best)" if run["best"] else "")
+        seconds = run["seconds"] - run["seconds"][0] if len(run["seconds"]) else run["seconds"]
+        changes = phase_changes(run["phase"])
         for row, key in enumerate(("value", "likelihood")):
-            axes[row][0].plot(run["iteration"], run[key], label=label, **style)
-            axes[row][1].plot(run["seconds"], run[key], **style)
+            axes[row][0].plot(run["iteration"], run[key], label=run_label(run), **style)
+            axes[row][1].plot(seconds, run[key], **style)
+            for i, phase in changes:
+                marker = PHASE_MARKERS.get(phase, ".")
+                label = f"{phase} begins" if (row == 0 and phase not in marked) else None
+                marked.add(phase) if row == 0 else None
+                for col, x in ((0, run["iteration"][i]), (1, seconds[i])):
+                    axes[row][col].plot([x], [run[key][i]], marker=marker, ms=6, ls="none", mfc="white",
+                                        mec=style["color"], zorder=4, label=label if col == 1 else None)
     axes[0][0].set_ylabel("value")
     axes[1][0].set_ylabel("likelihood P(r = 1)")
     for row in axes:
         row[0].set_xlabel("iteration")
-        row[1].set_xlabel("seconds")
+        row[1].set_xlabel("seconds since the restart's first record")
     for ax in axes[0]:
         ax.xaxis.label.set_visible(False)  # the columns share their x axis
     for ax in fig.axes:
         ax.grid(True, alpha=0.3)
     if len(runs) <= 12:
         axes[0][0].legend(fontsize="small", loc="lower right")
+    if marked:
+        axes[0][1].legend(fontsize="small", loc="lower right", title="where a restart's phase changes",
+                          title_fontsize="small")
     if title is None:
         bits = []
         if doc is not None and doc.get("model"):

@@ -206,12 +206,19 @@ def test_result_file_plot_and_draw(tmp_path, capsys):
     assert dp.evaluate(MODEL, dp.JointPolicy.load(result)) == pytest.approx(doc["value"], rel=1e-12)
     assert doc["value"] == pytest.approx(max(v for r in doc["runs"] for v in r["history"]["value"]), rel=1e-10)
 
-    assert run_main(["plot", result, "-o", tmp_path / "r.png", "--width", "800", "--height", "500"], capsys)[0] == 0
+    code, out, _ = run_main(["plot", result, "-o", tmp_path / "r.png", "--width", "800", "--height", "500"], capsys)
+    assert code == 0 and out == f"figure written to {tmp_path / 'r.png'}\n"
     assert_picture(tmp_path / "r.png", 800, 500)
-    assert run_main(["draw", "dectiger", "-o", tmp_path / "dbn.png"], capsys)[0] == 0
+    assert run_main(["draw", "dectiger", "-o", tmp_path / "dbn.png", "--width", "900", "--height", "600"],
+                    capsys)[0] == 0
     assert_picture(tmp_path / "dbn.png", 900, 600)
-    assert run_main(["draw", result, "-o", tmp_path / "fsc.png"], capsys)[0] == 0
+    assert run_main(["draw", result, "-o", tmp_path / "fsc.png", "--width", "1200", "--height", "600"], capsys)[0] == 0
     assert_picture(tmp_path / "fsc.png", 1200, 600)
+    # Without a size, as large as the layout needs.
+    from decpomdp.draw import draw_dbn
+    natural = draw_dbn(MODEL).get_size_inches() * 100
+    assert run_main(["draw", "dectiger", "-o", tmp_path / "dbn2.png"], capsys)[0] == 0
+    assert_picture(tmp_path / "dbn2.png", *natural.round().astype(int))
 
     code, out, _ = run_main(["draw", "dectiger", "-o", "-"], capsys)
     assert code == 0 and out.startswith("digraph dbn {") and out.count(" -> ") == 12

@@ -250,16 +250,41 @@ def test_result_plot_draws_a_line_per_restart(tmp_path, reference):
     fig = plot_result(reference, tmp_path / "r.png", size=(800, 500))
     assert_picture(tmp_path / "r.png", 800, 500)
     value_axes = fig.axes[0]
-    assert len(value_axes.lines) == 4
-    best = [line for line in value_axes.lines if line.get_linewidth() > 2]
+    runs = [line for line in value_axes.lines if line.get_label().startswith("restart ")]
+    assert len(runs) == 4
+    best = [line for line in runs if line.get_linewidth() > 2]
     assert len(best) == 1 and best[0].get_ydata()[-1] == reference.history[-1].value
-    # Every panel draws every run's history: value and likelihood against iteration and seconds.
+    # The legend names each restart's planner and phases.
+    assert [line.get_label() for line in runs] == [
+        f"restart {r.restart}: {r.planner}, {' > '.join(dict.fromkeys(h.phase for h in r.history))}"
+        + (" (best)" if r is reference.best else "") for r in reference.runs]
+    # Every panel draws every run's history: value and likelihood against iteration and against the
+    # restart's own seconds (from its first record).
     for ax, (x, y) in zip(fig.axes, [("iteration", "value"), ("seconds", "value"), ("iteration", "likelihood"),
                                      ("seconds", "likelihood")]):
-        assert ax.get_xlabel() == x and len(ax.lines) == len(reference.runs)
-        for line, run in zip(ax.lines, reference.runs):
-            assert list(line.get_xdata()) == [getattr(h, x if x == "seconds" else "iteration") for h in run.history]
+        assert ax.get_xlabel() == ("iteration" if x == "iteration" else "seconds since the restart's first record")
+        lines = [line for line in ax.lines if line.get_linestyle() != "None"]
+        assert len(lines) == len(reference.runs)
+        for line, run in zip(lines, reference.runs):
+            xs = [h.iteration if x == "iteration" else h.seconds - run.history[0].seconds for h in run.history]
+            assert list(line.get_xdata()) == pytest.approx(xs, abs=1e-12)
             assert list(line.get_ydata()) == [getattr(h, y) for h in run.history]
+
+
+def test_result_plot_marks_where_a_restart_changes_phase(tmp_path):
+    pytest.importorskip("matplotlib")
+    from decpomdp.plot import plot_result
+
+    result = solve(dp.models.dectiger(), nodes=2, restarts=2, seed=0, max_iter=30)
+    periodic = result.runs[1]
+    assert periodic.planner == "periodic" and [h.phase for h in periodic.history][:2] == ["mbdp", "em"]
+    fig = plot_result(result)
+    markers = [line for line in fig.axes[0].lines if line.get_linestyle() == "None"]
+    # EM's first record after the MBDP search is marked where it is: iteration 1, its value.
+    em = [m for m in markers if m.get_marker() == "v" and list(m.get_xdata()) == [1]]
+    assert em and list(em[0].get_ydata()) == [periodic.history[1].value]
+    legend = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+    assert "em begins" in legend
 
 
 def test_dbn_and_controller_pictures_and_dot(tmp_path, reference):

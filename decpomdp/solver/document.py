@@ -171,9 +171,9 @@ def result_runs(result) -> list:
     Returns
     -------
     list of dict
-        Keys ``restart``, ``iteration``, ``likelihood``, ``value``,
-        ``seconds`` (arrays) and ``best`` (bool: the run of the returned
-        policy).
+        Keys ``restart``, ``planner`` (its name, None where the file has
+        none), ``iteration``, ``likelihood``, ``value``, ``seconds`` (arrays),
+        ``phase`` (a list) and ``best`` (bool: the run of the returned policy).
 
     Examples
     --------
@@ -194,8 +194,9 @@ def result_runs(result) -> list:
     if isinstance(result, dict):
         entries = result.get("runs")
         if not entries:
-            return [{"restart": 0, "best": True, **arrays(result["history"])}]
-        out = [{"restart": entry.get("restart", i), **arrays(entry["history"]), "best": False}
+            return [{"restart": 0, "planner": None, "best": True, **arrays(result["history"])}]
+        out = [{"restart": entry.get("restart", i), "planner": entry.get("planner"), **arrays(entry["history"]),
+                "best": False}
                for i, entry in enumerate(entries)]
         best = int(np.argmax([e.get("value", r["value"][-1]) for e, r in zip(entries, out)]))
         best_value = result.get("value")
@@ -205,5 +206,6 @@ def result_runs(result) -> list:
         out[best]["best"] = True
         return out
     best = result.runs.index(result.best) if result.runs else -1
-    return [{"restart": r.restart if r.restart is not None else i, "best": i == best, **arrays(r.history)}
+    return [{"restart": r.restart if r.restart is not None else i, "planner": r.planner, "best": i == best,
+             **arrays(r.history)}
             for i, r in enumerate(result.runs)]
