@@ -34,7 +34,7 @@ from .planners import PlannerError
 from .solver import CheckpointError, SettingsError
 from .files import ResourceError
 from .inference import EngineError, EvaluationError
-from .models import DpomdpParseError, ModelError, NdpomdpParseError, NdpomdpWarning
+from .models import DpomdpParseError, FlatteningWarning, ModelError, NdpomdpParseError, NdpomdpWarning
 
 __version__ = "0.1.0"
 
@@ -72,6 +72,7 @@ __all__ = [
     "FactorError",
     "ModelError",
     "NdpomdpParseError",
+    "FlatteningWarning",
     "NdpomdpWarning",
     "NetworkError",
     "PlannerError",

@@ -708,3 +708,30 @@ def test_large_files_parse_in_under_two_seconds(problems, name):
         load_dpomdp(problems / f"{name}.dpomdp")
         best = min(best, time.perf_counter() - start)
     assert best < 2.0
+
+
+# -- what save keeps and what it says it does not -------------------------------------------
+def test_save_keeps_the_model_name_and_load_reads_it(tmp_path):
+    import warnings as _warnings
+
+    m = dp.models.dectiger()
+    renamed = dp.DecPOMDP(m.agents, m.states, m.initial, m.transitions, m.observations, m.rewards,
+                          discount=m.discount, name="door-robots")
+    with _warnings.catch_warnings():
+        _warnings.simplefilter("error")  # a flat model is written as it is: no warning
+        dp.save(renamed, tmp_path / "door.dpomdp")
+    assert dp.load(tmp_path / "door.dpomdp").name == "door-robots"
+    # A file without the comment is named after the file, as before.
+    text = (tmp_path / "door.dpomdp").read_text()
+    (tmp_path / "plain.dpomdp").write_text("\n".join(line for line in text.splitlines()
+                                                     if not line.startswith("# decpomdp name:")))
+    assert dp.load(tmp_path / "plain.dpomdp").name == "plain"
+
+
+def test_save_warns_when_it_flattens_a_factored_model(tmp_path):
+    m = dp.models.get("firefighting:3")
+    with pytest.warns(dp.FlatteningWarning, match=r"4 state variables \(h1, h2, h3, h4\).* written flat: the "
+                                                 r"file's state s has 81 values"):
+        dp.save(m, tmp_path / "ff.dpomdp")
+    back = dp.load(tmp_path / "ff.dpomdp")
+    assert [v.name for v in back.states] == ["s"] and back.n_states == 81 and back.name == m.name

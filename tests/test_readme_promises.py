@@ -122,6 +122,14 @@ def test_without_matplotlib_pictures_exit_with_status_3_and_dot_still_works(tmp_
 
 
 # -- the tqdm bar -------------------------------------------------------------------------------
+def test_the_readme_lists_every_exit_status():
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    listed = re.search(r"Exit status: (.*?)\.\n", readme, re.S).group(1)
+    codes = [int(c) for c in re.findall(r"^  (\d+) ", cli.EXIT_STATUS_HELP, re.M)]
+    assert codes == [0, 1, 2, 3, 130, 141]
+    assert [int(c) for c in re.findall(r"(?:^|, )(\d+) ", " ".join(listed.split()))] == codes
+
+
 def test_progress_bar_counts_restarts_on_stderr_and_keeps_messages_on_stdout(tmp_path, capsys):
     pytest.importorskip("tqdm")
     code, out, err = run_main(["solve", "dectiger", "--nodes", "2", "--restarts", "3", "--max-iter", "40",

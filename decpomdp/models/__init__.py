@@ -20,7 +20,7 @@ from .builtins import (broadcast_channel, dectiger, firefighting, layout, meetin
                        random_ndpomdp, recycling_robots, recycling_team, sensor_network)
 from .flat import from_joint_tables, joint_tables, make_agents
 from .formats import DpomdpParseError, NdpomdpParseError, NdpomdpWarning, load_dpomdp, load_ndpomdp, save_dpomdp
-from .io import load, save
+from .io import FlatteningWarning, load, save
 from .model import Agent, DecPOMDP, ModelError
 from .registry import BUILTINS, Builtin, get, names
 
@@ -32,6 +32,7 @@ __all__ = [
     "DpomdpParseError",
     "ModelError",
     "NdpomdpParseError",
+    "FlatteningWarning",
     "NdpomdpWarning",
     "broadcast_channel",
     "dectiger",

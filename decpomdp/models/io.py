@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 from .formats import load_dpomdp, load_ndpomdp, save_dpomdp
@@ -49,11 +50,14 @@ def load(path, discount=None, **options):
 
 
 def save(model, path, memory_limit=None) -> None:
-    """Write ``model`` as a ``.dpomdp`` file (factored models are flattened).
+    """Write ``model`` as a ``.dpomdp`` file (factored models are flattened, with a
+    :class:`FlatteningWarning`).
 
     Names follow MADP's grammar, so every reader of the format accepts the
-    file; labels that are not such names are kept in comments that
-    :func:`load` reads back.  A model whose flat tables would need more than
+    file; labels that are not such names, and the model's name, are kept in
+    comments that :func:`load` reads back.  The format has one state variable:
+    a model of several (or with several reward or observation factors) is
+    written as its joint tables, and the warning says what becomes of it.  A model whose flat tables would need more than
     ``memory_limit`` (default ``DECPOMDP_MEMORY_LIMIT`` or 8 GiB) is refused
     with a :class:`~decpomdp.files.ResourceError` before they are built.
 
@@ -63,7 +67,16 @@ def save(model, path, memory_limit=None) -> None:
     >>> import decpomdp as dp
     >>> path = pathlib.Path(tempfile.mkdtemp()) / "tiger.dpomdp.gz"
     >>> dp.save(dp.models.dectiger(), path)
-    >>> dp.load(path).agents[0].action.labels
-    ('listen', 'open-left', 'open-right')
+    >>> dp.load(path).agents[0].action.labels, dp.load(path).name
+    (('listen', 'open-left', 'open-right'), 'dectiger')
     """
+    if len(model.states) > 1:
+        names = ", ".join(v.name for v in model.states[:6]) + (", ..." if len(model.states) > 6 else "")
+        warnings.warn(f"{path}: model {model.name} has {len(model.states)} state variables ({names}); the .dpomdp "
+                      f"format has one, so it is written flat: the file's state s has {model.n_states:,} values, "
+                      "one per joint state, and the factors' structure is not kept", FlatteningWarning, stacklevel=2)
     save_dpomdp(model, path, memory_limit=memory_limit)
+
+
+class FlatteningWarning(UserWarning):
+    """:func:`save` wrote a factored model as the flat tables of the ``.dpomdp`` format."""

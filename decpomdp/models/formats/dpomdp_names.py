@@ -28,6 +28,8 @@ RESERVED = frozenset({"agents", "discount", "values", "states", "start", "action
 
 #: The comment line with a declaration's original labels.
 LABELS_COMMENT = "# decpomdp labels:"
+#: The comment line keeping the model's name (the file's own name is the name where there is none).
+NAME_COMMENT = "# decpomdp name:"
 
 #: The letters put before a label that does not begin with a letter, by declaration.
 PREFIXES = {"agents": "agent", "states": "s", "actions": "a", "observations": "o"}
@@ -73,6 +75,27 @@ def labels_comment(labels) -> str:
     '# decpomdp labels: ["with space", "ok"]'
     """
     return f"{LABELS_COMMENT} {json.dumps(list(labels))}"
+
+
+def name_comment(name: str) -> str:
+    """The comment line that keeps a model's name.
+
+    Examples
+    --------
+    >>> name_comment("door-robots"), read_name_comment(name_comment("door-robots")[len(NAME_COMMENT):])
+    ('# decpomdp name: "door-robots"', 'door-robots')
+    """
+    return f"{NAME_COMMENT} {json.dumps(str(name))}"
+
+
+def read_name_comment(text: str):
+    """The name the rest of a comment line (after :data:`NAME_COMMENT`) gives; None where it gives
+    none (a comment: anything unreadable is ignored)."""
+    try:
+        name = json.loads(text)
+    except (ValueError, RecursionError):
+        return None
+    return name if isinstance(name, str) and name else None
 
 
 def read_labels_comment(text: str):

@@ -64,7 +64,8 @@ from ...dbn import Factor, Variable
 from ...files import check_memory
 from ..flat import make_agents
 from ..model import DecPOMDP
-from .dpomdp_names import IDENTIFIER, LABELS_COMMENT, RESERVED, read_labels_comment, restore
+from .dpomdp_names import (IDENTIFIER, LABELS_COMMENT, NAME_COMMENT, RESERVED, read_labels_comment, read_name_comment,
+                           restore)
 
 #: Distributions (b0, rows of T and O) must sum to 1 within this tolerance.
 SUM_TOLERANCE = 1e-6
@@ -193,6 +194,7 @@ class _Parser:
         self.path = path
         self.memory_limit = memory_limit
         self.label_comments: dict = {}  # raw line number of a declaration -> the labels its comment gives
+        self.name = None  # the model's name, where a comment keeps it
         self.lines = self._logical_lines(text)
         self.last_line = text.rstrip("\n").count("\n") + 1  # reported for what is missing at the end
         self.sections: dict = {}  # section name -> line number
@@ -218,6 +220,9 @@ class _Parser:
         for number, raw in enumerate(text.split("\n"), 1):
             if raw.startswith(LABELS_COMMENT):
                 self._label_comment(raw[len(LABELS_COMMENT):], number)
+                continue
+            if raw.startswith(NAME_COMMENT):
+                self.name = read_name_comment(raw[len(NAME_COMMENT):]) or self.name
                 continue
             if '"' in raw:
                 fields = self._split_quoted(raw, number)
@@ -998,7 +1003,7 @@ def load_dpomdp(path, discount=None, split_observations=False, memory_limit=None
             observations=observations,
             rewards=[Factor(R.reshape(S, *asizes), [s.name, *acts], name="R", domains=domains)],
             discount=gamma,
-            name=_model_name(path),
+            name=parser.name or _model_name(path),
         )
     except ValueError as exc:
         raise DpomdpParseError(path, None, f"invalid model: {exc}") from exc

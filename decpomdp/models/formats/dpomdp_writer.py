@@ -20,7 +20,7 @@ import numpy as np
 
 from ...files import check_memory
 from ..flat import joint_tables
-from .dpomdp_names import PREFIXES, labels_comment, strict_names
+from .dpomdp_names import PREFIXES, labels_comment, name_comment, strict_names
 
 
 def _names_field(labels, what, count_ok=True) -> list:
@@ -143,6 +143,7 @@ def save_dpomdp(model, path, memory_limit=None) -> None:
     lines = [
         f"# {model.name.splitlines()[0] if model.name else ''}: written by decpomdp (MADP .dpomdp format, numbers "
         "in full precision)",
+        name_comment(model.name),
         *(["agents: " + str(len(names))] if names == [str(i + 1) for i in range(len(names))]
           else declaration("agents", names, count_ok=False)),
         f"discount: {float(model.discount)!r}",
