@@ -25,12 +25,14 @@ version = release = decpomdp.__version__
 extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
-    "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",
     "numpydoc",
     "sphinx_gallery.gen_gallery",
     "dp_docs",
 ]
+
+# Equations as MathML, rendered while the site is built (dp_docs, latex2mathml): no script, no CDN.
+html_math_renderer = "mathml"
 
 templates_path = ["_templates"]
 exclude_patterns = ["_build", "examples/README.rst", "sg_execution_times.rst", "**/*.ipynb"]
@@ -77,6 +79,7 @@ sphinx_gallery_conf = {
 html_theme = "pydata_sphinx_theme"
 html_title = f"decpomdp {release}"
 html_static_path = ["_static"]
+html_css_files = ["decpomdp.css"]
 html_show_sourcelink = False
 html_theme_options = {
     "navbar_align": "left",

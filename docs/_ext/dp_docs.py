@@ -8,6 +8,11 @@
   written once, in the order they appear.  It runs before sphinx-gallery's
   matplotlib scraper, so that pyplot's figures are told apart (they have a
   figure manager until that scraper closes them).
+* The ``mathml`` math renderer: every ``:math:`` role and ``.. math::``
+  block is turned into MathML while the site is built (``latex2mathml``,
+  in the ``docs`` extra), so the equations read without any script and
+  without internet; browsers render MathML natively.  A formula it cannot
+  convert fails the build with the formula named.
 * A ``missing-reference`` handler resolving the many names of one object:
   ``decpomdp.Factor`` is ``decpomdp.dbn.Factor`` is
   ``decpomdp.dbn.factors.Factor``.  A reference (or a signature's type hint)
@@ -155,6 +160,46 @@ def missing_reference(app, env, node, contnode):
     return None
 
 
+# -- math rendered at build time -----------------------------------------------------
+def _mathml(latex: str, display: str, where) -> str:
+    from latex2mathml.converter import convert
+
+    try:
+        return convert(latex.strip(), display=display)
+    except Exception as exc:  # the converter's own errors are plain exceptions
+        raise ValueError(f"{where}: cannot render the formula {latex!r} as MathML: {exc}") from exc
+
+
+def _where(node) -> str:
+    return f"{node.source or '?'}:{node.line or '?'}"
+
+
+def html_visit_math(self, node):
+    self.body.append(self.starttag(node, "span", "", CLASS="math notranslate"))
+    self.body.append(_mathml(node.astext(), "inline", _where(node)) + "</span>")
+    from docutils import nodes
+
+    raise nodes.SkipNode
+
+
+def html_visit_displaymath(self, node):
+    from docutils import nodes
+    from sphinx.util.math import get_node_equation_number
+
+    self.body.append(self.starttag(node, "div", CLASS="math notranslate"))
+    if node["number"]:
+        number = get_node_equation_number(self, node)
+        self.body.append(f'<span class="eqno">({number})')
+        self.add_permalink_ref(node, "Link to this equation")
+        self.body.append("</span>")
+    # Blank-line-separated equations are rendered one under the other.
+    for part in (p for p in node.astext().split("\n\n") if p.strip()):
+        self.body.append(_mathml(part, "block", _where(node)))
+    self.body.append("</div>\n")
+    raise nodes.SkipNode
+
+
 def setup(app):
     app.connect("missing-reference", missing_reference)
+    app.add_html_math_renderer("mathml", (html_visit_math, None), (html_visit_displaymath, None))
     return {"parallel_read_safe": True, "parallel_write_safe": True, "version": "1"}
