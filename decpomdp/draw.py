@@ -39,7 +39,7 @@ NODE_FONT, EDGE_FONT, HEADER_FONT = 10.0, 8.5, 11.0
 #: Edge labels wrap after this many characters.
 WRAP = 26
 #: Controllers are drawn side by side up to this width in points, one above the other beyond.
-STACK_WIDTH = 1300.0
+STACK_WIDTH = 1000.0
 
 
 # -- measuring and placing boxes (in points) ------------------------------------------

@@ -117,3 +117,38 @@ def test_gallery_index_links_every_example(html):
     text = (html / "auto_examples" / "index.html").read_text(encoding="utf-8")
     for example in EXAMPLES:
         assert f"{example}.html" in text, f"the gallery index does not link {example}"
+
+
+# -- math that renders without internet ------------------------------------------------------
+MATH_PAGES = ["user_guide/theory.html", "user_guide/models.html", "user_guide/engines.html"]
+
+
+@pytest.mark.parametrize("page", MATH_PAGES)
+def test_math_is_rendered_when_the_site_is_built(html, page):
+    """Equations are MathML in the page itself: no raw TeX left for a script to typeset, and no
+    script fetched from elsewhere (the site is read offline)."""
+    text = (html / page).read_text(encoding="utf-8")
+    assert "<math" in text, f"{page}: no rendered math"
+    for raw in ("\\(", "\\)", "\\[", "\\]", "$$"):
+        assert raw not in text, f"{page}: raw TeX {raw!r} left in the page"
+    assert "mathjax" not in text.lower() and "katex" not in text.lower(), f"{page}: loads a math script"
+    assert not re.search(r"<script[^>]+src=\"https?://", text), f"{page}: loads a script from the internet"
+
+
+def test_the_theory_page_has_its_equations(html):
+    text = (html / "user_guide" / "theory.html").read_text(encoding="utf-8")
+    blocks = re.findall(r'<math xmlns="http://www.w3.org/1998/Math/MathML" display="block">', text)
+    inline = re.findall(r'<math xmlns="http://www.w3.org/1998/Math/MathML" display="inline">', text)
+    assert len(blocks) >= 6 and len(inline) >= 30, (len(blocks), len(inline))
+    # Theorem 1, V = ((Rmax - Rmin) L + Rmin) / (1 - gamma): a fraction with gamma (U+03B3) in it.
+    assert "<mfrac>" in text and "&#x003B3;" in text
+
+
+def test_code_blocks_scroll_and_output_wraps_inside_their_box(html):
+    """Every page links the site's stylesheet, which keeps long lines inside their box."""
+    css = (html / "_static" / "decpomdp.css").read_text(encoding="utf-8")
+    code = re.search(r"div\.highlight pre, pre\.literal-block \{([^}]*)\}", css).group(1)
+    assert "overflow-x: auto" in code
+    assert re.search(r"div\.sphx-glr-script-out pre \{[^}]*white-space: pre-wrap", css)
+    for page in ("user_guide/models.html", "auto_examples/plot_custom_ndpomdp.html"):
+        assert '_static/decpomdp.css' in (html / page).read_text(encoding="utf-8"), page

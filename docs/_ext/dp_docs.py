@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import re
 
 from sphinx.util import logging
 
@@ -161,13 +162,18 @@ def missing_reference(app, env, node, contnode):
 
 
 # -- math rendered at build time -----------------------------------------------------
+_PRIMED = re.compile(r"<msup>(<mi>[^<]*</mi>)<mi>&#x02032;</mi></msup>")
+
+
 def _mathml(latex: str, display: str, where) -> str:
     from latex2mathml.converter import convert
 
     try:
-        return convert(latex.strip(), display=display)
+        out = convert(latex.strip(), display=display)
     except Exception as exc:  # the converter's own errors are plain exceptions
         raise ValueError(f"{where}: cannot render the formula {latex!r} as MathML: {exc}") from exc
+    # X' is a prime after X (the glyph sits high already), not a prime raised as an exponent.
+    return _PRIMED.sub(r'\1<mo lspace="0" rspace="0">&#x02032;</mo>', out)
 
 
 def _where(node) -> str:

@@ -61,4 +61,4 @@ print(dp.plan(model, policy))
 # EM, and the network the model declares.
 result = dp.solve(model, nodes=2, restarts=2, seed=0, max_iter=150, algorithm="em")
 print(f"random 2-node policy {dp.evaluate(model, policy):.3f}; EM {result.value:.3f}")
-dbn = draw_dbn(model, size=(800, 640))
+dbn = draw_dbn(model)

@@ -12,14 +12,15 @@ ten random starts; the best restart's policy is drawn, one panel per agent.
 # The model and its two-slice DBN
 # -------------------------------
 # ``dp.models.dectiger()`` is the built-in (``dectiger:K`` for K agents);
-# :func:`decpomdp.draw.draw_dbn` draws its network: state, actions and
-# observations in two slices, and the reward as a utility node.
+# :func:`decpomdp.draw.draw_dbn` draws its network in columns by slice and
+# kind: the state and the actions at time t, the state and the observations
+# at t + 1, and the reward as a utility node below.
 import decpomdp as dp
 from decpomdp.draw import draw_dbn, draw_policy
 
 model = dp.models.dectiger()
 print(model)
-dbn = draw_dbn(model, size=(700, 420))
+dbn = draw_dbn(model)
 
 # %%
 # EM with random restarts
@@ -48,12 +49,15 @@ print(f"pipeline: best value {result.value:.3f}; restarts {[round(run.value, 3) 
 # %%
 # Exact evaluation and a Monte Carlo check agree:
 sim = dp.simulate(model, result.policy, episodes=3000, seed=1)
-print(f"exact {dp.evaluate(model, result.policy):.3f}, simulated {sim.mean:.3f} +- {sim.stderr:.3f}")
+print(f"exact {dp.evaluate(model, result.policy):.3f}, simulated {sim.describe()}")
 
 # %%
 # The controllers
 # ---------------
-# Each node shows its start probability and action distribution; each arrow
-# ``n -> n'`` an observation and ``P(n' | n, o)``, wider the likelier.
-controllers = draw_policy(result.policy, model=model, size=(1000, 500))
+# The best restart's controllers are periodic (3 layers of 3 nodes): one
+# column per layer.  Each box is a node with its action (``start`` marks where
+# the controller begins); each arrow ``n -> n'`` lists the observations on
+# which the controller moves there (``any``: both).  A probability is printed
+# only where it is below 1; here the controllers are deterministic.
+controllers = draw_policy(result.policy, model=model)
 # sphinx_gallery_thumbnail_number = 2

@@ -30,19 +30,19 @@ print(dp.plan(model, start))
 result = dp.solve(model, nodes=2, restarts=1, max_iter=35, seed=0, episodes=3000, algorithm="em")
 e = result.estimate
 print(f"approximate value {result.value:.3f} (exact: {result.exact}); "
-      f"simulated {e.mean:.3f} +- {1.96 * e.stderr:.3f}")
+      f"simulated {e.mean:.3f} +- {e.half_width:.3f} (95% interval)")
 
 # %%
 # The same episodes for the baseline and for the random start.
 rows = {"random start": start, "baseline": baseline_policy(model), "EM (factored)": result.policy}
 estimates = {name: dp.simulate(model, pol, episodes=3000, seed=1) for name, pol in rows.items()}
 for name, r in estimates.items():
-    print(f"{name:14s} simulated {r.mean:8.3f} +- {1.96 * r.stderr:.3f}   "
+    print(f"{name:14s} simulated {r.mean:8.3f} +- {r.half_width:.3f}   "
           f"approximate {dp.evaluate(model, rows[name]):8.3f}")
 
 fig, ax = plt.subplots(figsize=(6, 3.2), layout="constrained")
 names = list(estimates)
 ax.barh(names, [estimates[n].mean for n in names],
-        xerr=[1.96 * estimates[n].stderr for n in names], color=["C7", "C1", "C0"])
+        xerr=[estimates[n].half_width for n in names], color=["C7", "C1", "C0"])
 ax.set_xlabel("simulated value (3,000 episodes, 95% interval)")
 ax.set_title("firefighting:6, 2-node controllers")

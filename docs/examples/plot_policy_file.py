@@ -28,19 +28,19 @@ print(doc["format"], "with", len(doc["agents"]), "agents; agent 1's nu =", doc["
 
 # %%
 # Read it back: the exact value, and Monte Carlo estimates of it as the
-# number of episodes grows (the standard error shrinks as 1/sqrt(episodes)).
+# number of episodes grows (the interval shrinks as 1/sqrt(episodes)).
 policy = dp.JointPolicy.load(path, model=model)
 exact = dp.evaluate(model, policy)
 print(f"exact value {exact:.4f}")
 episodes = [100, 300, 1000, 3000]
 sims = [dp.simulate(model, policy, episodes=n, seed=1) for n in episodes]
 for n, s in zip(episodes, sims):
-    print(f"{n:5d} episodes: {s.mean:.3f} +- {s.stderr:.3f}")
+    print(f"{n:5d} episodes: {s.mean:.3f} +- {s.half_width:.3f} (95% interval)")
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
-ax.errorbar(episodes, [s.mean for s in sims], yerr=[2 * s.stderr for s in sims], fmt="o", capsize=4,
-            label="simulated, +- 2 standard errors")
+ax.errorbar(episodes, [s.mean for s in sims], yerr=[s.half_width for s in sims], fmt="o", capsize=4,
+            label="simulated, 95% interval")
 ax.axhline(exact, color="k", lw=1, label="exact")
 ax.set_xscale("log")
 ax.set_xlabel("episodes")
