@@ -38,8 +38,9 @@ DEFAULT_THRESHOLD = 0.01
 NODE_FONT, EDGE_FONT, HEADER_FONT = 10.0, 8.5, 11.0
 #: Edge labels wrap after this many characters.
 WRAP = 26
-#: Controllers are drawn side by side up to this width in points, one above the other beyond.
-STACK_WIDTH = 1000.0
+#: Controllers are drawn side by side up to this width in points (less than a page's width: 830 pixels at 100 dpi),
+#: one above the other beyond.
+STACK_WIDTH = 600.0
 
 
 # -- measuring and placing boxes (in points) ------------------------------------------
