@@ -566,7 +566,7 @@ def policy_dot(policy, model=None, threshold: float = DEFAULT_THRESHOLD) -> str:
 def controller_layers(c, threshold: float = DEFAULT_THRESHOLD) -> list:
     """The columns of a controller's picture: a periodic controller's layers; otherwise the
     start nodes, then each node at its distance from them along edges of probability at least
-    ``threshold``, nodes no edge reaches last.
+    ``threshold`` (nodes the start does not reach: at their distance from the first of them).
 
     Examples
     --------
@@ -581,20 +581,24 @@ def controller_layers(c, threshold: float = DEFAULT_THRESHOLD) -> list:
     if width is not None:
         return [list(range(k, k + width)) for k in range(0, c.size, width)]
     reach = (c.lam >= threshold).any(axis=1)  # (n, n')
-    start = [n for n in range(c.size) if c.nu[n] >= threshold] or [0]
-    depth = {n: 0 for n in start}
-    frontier = list(start)
-    while frontier:
-        nxt = []
-        for n in frontier:
-            for m in np.nonzero(reach[n])[0]:
-                if int(m) not in depth:
-                    depth[int(m)] = depth[n] + 1
-                    nxt.append(int(m))
-        frontier = nxt
-    deepest = max(depth.values())
-    for n in range(c.size):
-        depth.setdefault(n, deepest + 1)
+    depth: dict = {}
+    roots = [n for n in range(c.size) if c.nu[n] >= threshold] or [0]
+    while roots:
+        depth.update({n: 0 for n in roots})
+        frontier = list(roots)
+        while frontier:
+            nxt = []
+            for n in frontier:
+                for m in np.nonzero(reach[n])[0]:
+                    if int(m) not in depth:
+                        depth[int(m)] = depth[n] + 1
+                        nxt.append(int(m))
+            frontier = nxt
+        # Nodes the start does not reach: laid out the same way from the first of them that
+        # no other unreached node moves to (or the first of them).
+        rest = [n for n in range(c.size) if n not in depth]
+        sources = [n for n in rest if not any(reach[m, n] for m in rest if m != n)]
+        roots = (sources or rest)[:1]
     layers = [[] for _ in range(max(depth.values()) + 1)]
     for n in range(c.size):
         layers[depth[n]].append(n)
