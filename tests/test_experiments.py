@@ -250,49 +250,82 @@ def test_result_plot_draws_a_line_per_restart(tmp_path, reference):
     fig = plot_result(reference, tmp_path / "r.png", size=(800, 500))
     assert_picture(tmp_path / "r.png", 800, 500)
     value_axes = fig.axes[0]
-    assert len(value_axes.lines) == 4
-    best = [line for line in value_axes.lines if line.get_linewidth() > 2]
+    runs = [line for line in value_axes.lines if line.get_label().startswith("restart ")]
+    assert len(runs) == 4
+    best = [line for line in runs if line.get_linewidth() > 2]
     assert len(best) == 1 and best[0].get_ydata()[-1] == reference.history[-1].value
-    # Every panel draws every run's history: value and likelihood against iteration and seconds.
+    # The legend names each restart's planner and phases.
+    assert [line.get_label() for line in runs] == [
+        f"restart {r.restart}: {r.planner}, {' > '.join(dict.fromkeys(h.phase for h in r.history))}"
+        + (" (best)" if r is reference.best else "") for r in reference.runs]
+    # Every panel draws every run's history: value and likelihood against iteration and against the
+    # restart's own seconds (from its first record).
     for ax, (x, y) in zip(fig.axes, [("iteration", "value"), ("seconds", "value"), ("iteration", "likelihood"),
                                      ("seconds", "likelihood")]):
-        assert ax.get_xlabel() == x and len(ax.lines) == len(reference.runs)
-        for line, run in zip(ax.lines, reference.runs):
-            assert list(line.get_xdata()) == [getattr(h, x if x == "seconds" else "iteration") for h in run.history]
+        assert ax.get_xlabel() == ("iteration" if x == "iteration" else "seconds since the restart's first record")
+        lines = [line for line in ax.lines if line.get_linestyle() != "None"]
+        assert len(lines) == len(reference.runs)
+        for line, run in zip(lines, reference.runs):
+            xs = [h.iteration if x == "iteration" else h.seconds - run.history[0].seconds for h in run.history]
+            assert list(line.get_xdata()) == pytest.approx(xs, abs=1e-12)
             assert list(line.get_ydata()) == [getattr(h, y) for h in run.history]
+
+
+def test_result_plot_marks_where_a_restart_changes_phase(tmp_path):
+    pytest.importorskip("matplotlib")
+    from decpomdp.plot import plot_result
+
+    result = solve(dp.models.dectiger(), nodes=2, restarts=2, seed=0, max_iter=30)
+    periodic = result.runs[1]
+    assert periodic.planner == "periodic" and [h.phase for h in periodic.history][:2] == ["mbdp", "em"]
+    fig = plot_result(result)
+    markers = [line for line in fig.axes[0].lines if line.get_linestyle() == "None"]
+    # EM's first record after the MBDP search is marked where it is: iteration 1, its value.
+    em = [m for m in markers if m.get_marker() == "v" and list(m.get_xdata()) == [1]]
+    assert em and list(em[0].get_ydata()) == [periodic.history[1].value]
+    legend = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+    assert "em begins" in legend
 
 
 def test_dbn_and_controller_pictures_and_dot(tmp_path, reference):
     pytest.importorskip("matplotlib")
     from decpomdp.draw import dbn_dot, dbn_graph, draw_dbn, draw_policy, policy_dot
 
-    from matplotlib.patches import Circle, FancyArrowPatch, Rectangle, RegularPolygon
+    from matplotlib.patches import FancyArrowPatch, FancyBboxPatch, Polygon
 
-    fig = draw_dbn(MODEL, tmp_path / "dbn.png")
+    fig = draw_dbn(MODEL, tmp_path / "dbn.png", size=(900, 600))
     assert_picture(tmp_path / "dbn.png", 900, 600)
-    # What is drawn: a labelled node per variable (actions as boxes, the reward a diamond), an arrow per edge.
+    # What is drawn: a labelled node per variable (actions as square boxes, the reward a diamond),
+    # an arrow per edge, a header per column.
     (ax,) = fig.axes
     graph = dbn_graph(MODEL)
     labels = {t.get_text() for t in ax.texts}
-    assert set(graph.nodes) | {"t", "t + 1"} == labels
-    shapes = [type(p) for p in ax.patches]
-    assert shapes.count(FancyArrowPatch) == graph.number_of_edges() == 12
-    assert (shapes.count(Rectangle), shapes.count(RegularPolygon), shapes.count(Circle)) == (2, 1, 4)
+    assert set(graph.nodes) | {"t: state", "t: actions", "t + 1: state", "t + 1: observations"} == labels
+    arrows = [p for p in ax.patches if isinstance(p, FancyArrowPatch)]
+    assert len(arrows) == graph.number_of_edges() == 12
+    boxes = [p for p in ax.patches if isinstance(p, FancyBboxPatch)]
+    assert sorted(p.get_boxstyle().__class__.__name__ for p in boxes) == ["Round"] * 4 + ["Square"] * 2
+    assert sum(isinstance(p, Polygon) for p in ax.patches) == 1
 
     fig = draw_policy(reference.policy, tmp_path / "fsc.png", model=MODEL)
-    assert_picture(tmp_path / "fsc.png", 1200, 600)
-    # Per agent: a circle per node (thick where nu >= 0.5), an arrow per lam entry >= 0.01, labelled
-    # with the observation's name and the probability.
+    width, height = (fig.get_size_inches() * fig.dpi).round().astype(int)
+    assert_picture(tmp_path / "fsc.png", width, height)
+    # Per agent: a box per node (thick where nu >= 0.5), an arrow per successor reached with
+    # probability >= 0.01, labelled with the observations leading there (a probability below 1
+    # printed beside its observation).
     assert len(fig.axes) == 2
+    obs = MODEL.agents[0].observation.labels
     for ax, c in zip(fig.axes, reference.policy.controllers):
-        circles = [p for p in ax.patches if isinstance(p, Circle)]
-        assert [p.get_linewidth() > 2 for p in circles] == [bool(x >= 0.5) for x in c.nu]
+        nodes = [p for p in ax.patches if isinstance(p, FancyBboxPatch)]
+        assert [p.get_linewidth() > 2 for p in nodes] == [bool(x >= 0.5) for x in c.nu]
         arrows = [p for p in ax.patches if isinstance(p, FancyArrowPatch)]
-        kept = [(n, o, m) for n, o, m in zip(*np.nonzero(c.lam >= 0.01))]
-        assert len(arrows) == len(kept)
-        texts = [t.get_text() for t in ax.texts]
-        for n, o, m in kept:
-            assert f"{MODEL.agents[0].observation.labels[o]} {c.lam[n, o, m]:.2g}" in texts
+        pairs = {(n, m) for n, o, m in zip(*np.nonzero(c.lam >= 0.01))}
+        assert len(arrows) == len(pairs)
+        texts = " ".join(t.get_text().replace("\n", " ") for t in ax.texts)
+        for n, o, m in zip(*np.nonzero(c.lam >= 0.01)):
+            p = c.lam[n, o, m]
+            shown = obs[o] if f"{p:.2g}" == "1" else f"{obs[o]} {p:.2g}"
+            assert shown in texts or (f"{p:.2g}" == "1" and "any" in texts)
 
     text = dbn_dot(MODEL)
     edges = {(u, v) for u, v in dbn_graph(MODEL).edges()}
@@ -300,7 +333,7 @@ def test_dbn_and_controller_pictures_and_dot(tmp_path, reference):
     assert text.count(" -> ") == len(edges) == 12
     assert '"s" -> "s\'"' in text and '"a1" [shape=box]' in text
     dot = policy_dot(reference.policy, MODEL, threshold=0.05)
-    kept = sum(int((c.lam >= 0.05).sum()) for c in reference.policy.controllers)
+    kept = sum(len({(n, m) for n, _, m in zip(*np.nonzero(c.lam >= 0.05))}) for c in reference.policy.controllers)
     assert dot.count(" -> ") == kept and "hear-left" in dot
 
 

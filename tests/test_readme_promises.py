@@ -45,7 +45,7 @@ def env_with_repo():
 
 
 # -- the simulate command ----------------------------------------------------------------------
-SIMULATED = re.compile(r"^mean (\S+) \+- (\S+) \(stderr; (\d+) episodes, horizon (\d+)\)$")
+SIMULATED = re.compile(r"^mean (\S+) \+- (\S+) \(95% interval; (\d+) episodes, horizon (\d+)\)$")
 
 
 def test_simulate_command_prints_the_monte_carlo_value(tmp_path, capsys):
@@ -55,8 +55,8 @@ def test_simulate_command_prints_the_monte_carlo_value(tmp_path, capsys):
         code, out, err = run_main(["simulate", "dectiger", tmp_path / "listen.json", "--episodes", "50",
                                    "--discount", discount], capsys)
         assert code == 0 and err == ""
-        mean, stderr, episodes, h = SIMULATED.match(out.strip()).groups()
-        assert (int(episodes), int(h)) == (50, horizon) and float(stderr) < 1e-12  # every episode the same
+        mean, half, episodes, h = SIMULATED.match(out.strip()).groups()
+        assert (int(episodes), int(h)) == (50, horizon) and float(half) < 1e-12  # every episode the same
         assert mean == f"{-2 * (1 - discount**horizon) / (1 - discount):.6g}"
     code, out, _ = run_main(["simulate", "dectiger", tmp_path / "listen.json", "--horizon", "3"], capsys)
     assert code == 0 and SIMULATED.match(out.strip()).group(1) == f"{-2 * (1 + 0.9 + 0.81):.6g}" == "-5.42"
@@ -66,15 +66,16 @@ def test_simulate_command_prints_the_monte_carlo_value(tmp_path, capsys):
     policy.save(tmp_path / "random.json")
     code, out, _ = run_main(["simulate", "recycling", tmp_path / "random.json", "--episodes", "5000",
                              "--seed", "5"], capsys)
-    mean, stderr, episodes, h = SIMULATED.match(out.strip()).groups()
+    mean, half, episodes, h = SIMULATED.match(out.strip()).groups()
     exact = dp.evaluate(m, policy)
     lo, hi = m.reward_range()
     truncation = m.discount ** int(h) * max(abs(lo), abs(hi)) / (1 - m.discount)
-    assert int(episodes) == 5000 and 0 < float(stderr) < 1
-    assert abs(float(mean) - exact) <= 4 * float(stderr) + truncation
-    # The seed makes it reproducible: the API's numbers, printed.
+    assert int(episodes) == 5000 and 0 < float(half) < 1
+    assert abs(float(mean) - exact) <= 2 * float(half) + truncation
+    # The seed makes it reproducible: the API's numbers, printed; "+-" is the 95% interval's half-width,
+    # as in evaluate --episodes and the solve's estimate.
     api = dp.simulate(m, policy, episodes=5000, seed=5)
-    assert (mean, stderr) == (f"{api.mean:.6g}", f"{api.stderr:.3g}")
+    assert (mean, half) == (f"{api.mean:.6g}", f"{1.96 * api.stderr:.3g}")
 
 
 # -- without matplotlib -------------------------------------------------------------------------
@@ -121,6 +122,14 @@ def test_without_matplotlib_pictures_exit_with_status_3_and_dot_still_works(tmp_
 
 
 # -- the tqdm bar -------------------------------------------------------------------------------
+def test_the_readme_lists_every_exit_status():
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    listed = re.search(r"Exit status: (.*?)\.\n", readme, re.S).group(1)
+    codes = [int(c) for c in re.findall(r"^  (\d+) ", cli.EXIT_STATUS_HELP, re.M)]
+    assert codes == [0, 1, 2, 3, 130, 141]
+    assert [int(c) for c in re.findall(r"(?:^|, )(\d+) ", " ".join(listed.split()))] == codes
+
+
 def test_progress_bar_counts_restarts_on_stderr_and_keeps_messages_on_stdout(tmp_path, capsys):
     pytest.importorskip("tqdm")
     code, out, err = run_main(["solve", "dectiger", "--nodes", "2", "--restarts", "3", "--max-iter", "40",
@@ -308,7 +317,7 @@ def test_ctrl_c_with_workers_writes_the_best_policy_and_leaves_no_worker(tmp_pat
         lines = []
         for line in proc.stdout:
             lines.append(line)
-            if re.match(r"^restart \d+ iteration [1-9]\d*:", line):
+            if re.match(r"^restart \d+ iteration [1-9]\d* ", line):
                 proc.send_signal(signal.SIGINT)
                 break
         out, err = proc.communicate(timeout=120)
@@ -324,7 +333,7 @@ def test_ctrl_c_with_workers_writes_the_best_policy_and_leaves_no_worker(tmp_pat
     assert dp.evaluate(dp.models.dectiger(), policy) == pytest.approx(reported, rel=1e-10, abs=1e-10)
     assert all(r["stopped"] == "interrupted" for r in doc["runs"]) and doc["runs"]
     # The best of every E-step (Theorem 1 values) of the runs that reached the caller.
-    progress = [float(x) for x in re.findall(r"^restart \d+ iteration \d+: .* best (\S+)$", "".join(lines) + out, re.M)]
+    progress = [float(x) for x in re.findall(r"^restart \d+ iteration \d+ \(\S+\): .* best (\S+)$", "".join(lines) + out, re.M)]
     assert progress and reported >= max(progress) - 1e-9
     assert reported == pytest.approx(max(v for r in doc["runs"] for v in r["history"]["value"]), rel=1e-10)
     # The workers went with the solve.

@@ -13,6 +13,8 @@ tables do not fit (or has too many agents for the search) gets the
 
 from __future__ import annotations
 
+import copy
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,10 +86,28 @@ class PeriodicPlanner:
     name = "periodic"
 
     def width(self, context) -> int:
-        width = width_of(context.settings.nodes) + self.extra
-        while width > 1 and width ** context.model.n_agents > MAX_JOINT_TREES:
+        return self.width_for(context.model, context.settings)
+
+    def width_for(self, model, settings) -> int:
+        """The layers' width: the largest of ``Settings.nodes`` plus ``extra``, narrower where
+        ``width ** agents`` joint trees would exceed :data:`MAX_JOINT_TREES`."""
+        width = width_of(settings.nodes) + self.extra
+        while width > 1 and width ** model.n_agents > MAX_JOINT_TREES:
             width -= 1
         return width
+
+    def describe(self, model, settings) -> str:
+        """What a restart of this planner starts from and does (the solve's restart lines)."""
+        return (f"a periodic controller of {self.layers} layers of {self.width_for(model, settings)} nodes from an "
+                "MBDP search, then EM and greedy sweeps")
+
+    def sizes_note(self, model, settings) -> str | None:
+        """Why its controllers' sizes are not ``Settings.nodes``."""
+        width = self.width_for(model, settings)
+        return (f"a periodic controller has layers x width nodes, here {self.layers} x {width} = "
+                f"{self.layers * width}" + (f" (the width is the nodes asked{' + ' + str(self.extra) if self.extra else ''}"
+                                             + (", narrowed for the number of agents" if
+                                                width < width_of(settings.nodes) + self.extra else "") + ")"))
 
     def __call__(self, context) -> RunResult:
         model = context.model
@@ -105,9 +125,13 @@ class PeriodicPlanner:
         start = None
         if context.state is None:
             start = JointPolicy([smoothed(c, width) for c in search.policy.controllers])
-        run = em_run(context, start)
+        # EM's records are reported at their place in this run's history, after the search's.
+        after = copy.copy(context)  # the same generator, unlike Context.fresh
+        after.callback = (None if context.callback is None else
+                          lambda record, policy: context.callback(record.renumbered(record.iteration + 1), policy))
+        run = em_run(after, start)
         if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
-            run = improve_run(context, run)
+            run = improve_run(after, run)
         history = [first] + [r.renumbered(1 + i) for i, r in enumerate(run.history)]
         # The better of the two, also when EM was cut (its best so far may lie below the start it
         # came from); a resume continues EM from its state either way.
