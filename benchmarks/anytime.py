@@ -24,6 +24,7 @@ This is the project's headline speed figure.
 Usage::
 
     python benchmarks/anytime.py [--time-limit 600] [--only tiger mars ...] [--out benchmarks/results] [--quick]
+    python benchmarks/anytime.py --plot benchmarks/results/anytime.json   # redraw anytime.png beside it
 """
 
 from __future__ import annotations
@@ -108,6 +109,7 @@ def plot(rows, path, names, limit: float) -> None:
         ax.axhline(top, color="gray", ls=":", lw=1, label="best known")
         ax.set_ylim(low - 0.1 * (top - low), top + 0.05 * (top - low))  # from the best one-node policy up
         ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlim(0, limit)
         ax.set_title(BENCHMARKS[name][0], fontsize="medium")
         ax.set_xlabel("seconds")
         ax.set_ylabel("best value so far")
@@ -124,7 +126,16 @@ def main(argv=None) -> int:
     parser.add_argument("--only", nargs="+", choices=list(BENCHMARKS))
     parser.add_argument("--time-limit", type=float, default=600.0, help="seconds per benchmark and algorithm")
     parser.add_argument("--workers", type=int, default=2, help="processes (2: the two algorithms side by side)")
+    parser.add_argument("--plot", metavar="RESULTS", help="redraw the curves of a results file (anytime.json) and stop")
     args = harness.parse_args(parser, argv)
+    if args.plot:
+        rows = harness.figures(args.plot)
+        names = list(dict.fromkeys(r["problem"] for r in rows))
+        path = Path(args.plot).with_suffix(".png")
+        limit = max(s for r in rows for s, _ in r["curve"])
+        plot(rows, path, names, max(limit, args.time_limit if args.time_limit else limit))
+        print(f"wrote {path}")
+        return 0
     harness.quick_defaults(parser, args, only=["tiger"], time_limit=3.0)
     names = args.only or list(BENCHMARKS)
     jobs = [(n, a, args.time_limit) for n in names for a in ("pipeline", "em")]
