@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import math
 import os
 import signal
 import sys
@@ -30,14 +31,15 @@ from .controllers import JointPolicy, PolicyError, random_policy
 from .controllers.joint import file_notes
 from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot, DBN_SIZE
 from .em import ACCELERATORS
-from .files import check_writable
+from .files import atomic_write, check_output
 from .inference import METHODS, evaluate, plan, simulate
 from .inference.clusters import parse_clusters
 from .models import registry as models
 from .planners import PlannerError
 from .plot import plot_result
-from .solver import (Checkpointer, Execution, Settings, algorithm_names, load_checkpoint, read_result, solve,
-                     write_result)
+from .runs import watching
+from .solver import (RESUME_FREE, Checkpointer, Execution, Settings, algorithm_names, load_checkpoint, read_result,
+                     solve, write_result)
 
 #: Exit status for bad input (unreadable file, malformed model or policy).
 EXIT_INPUT = 2
@@ -47,6 +49,8 @@ EXIT_DEPENDENCY = 3
 EXIT_INTERRUPTED = 130
 #: Exit status when the output's reader went away (128 + SIGPIPE, as a shell reports a Unix tool's).
 EXIT_BROKEN_PIPE = 141
+#: Seconds after the first Ctrl-C or SIGTERM when a computation still running is cut (see ``_Stop``).
+STOP_GRACE = 1.0
 
 EXIT_STATUS_HELP = f"""exit status:
   0    success
@@ -128,7 +132,7 @@ def _cmd_evaluate(args) -> int:
               + ("" if args.episodes else "; --episodes N adds a Monte Carlo estimate"), file=sys.stderr)
     if args.episodes:
         r = simulate(m, pol, episodes=args.episodes, seed=args.seed)
-        print(f"simulated {r.mean:.6g} +- {1.96 * r.stderr:.3g} (95%; {r.episodes} episodes, horizon {r.horizon}, "
+        print(f"simulated {r.mean:.6g}{_spread(r, 1.96, '95%')}; {r.episodes} episodes, horizon {r.horizon}, "
               f"seed {args.seed})")
     return 0
 
@@ -137,8 +141,15 @@ def _cmd_simulate(args) -> int:
     m = models.get(args.model, args.discount)
     pol = _load_policy(args, m, "simulating")
     r = simulate(m, pol, episodes=args.episodes, horizon=args.horizon, seed=args.seed)
-    print(f"mean {r.mean:.6g} +- {r.stderr:.3g} (stderr; {r.episodes} episodes, horizon {r.horizon})")
+    print(f"mean {r.mean:.6g}{_spread(r, 1.0, 'stderr')}; {r.episodes} episodes, horizon {r.horizon})")
     return 0
+
+
+def _spread(r, z: float, what: str) -> str:
+    """`` +- z stderr (what`` of a Monte Carlo estimate, or why it has none (one episode)."""
+    if r.stderr is None or not math.isfinite(r.stderr):
+        return " (one episode: no standard error"
+    return f" +- {z * r.stderr:.3g} ({what}"
 
 
 def _nodes(text: str):
@@ -223,14 +234,18 @@ class _Stop:
 
     The first signal asks EM to stop after the iteration in progress (every
     finished iteration is kept: the run's state is committed before it is
-    reported); a second one interrupts that iteration at once (the last
-    finished one is kept); later ones are ignored while the results are
-    written, so the policy file is always complete.
+    reported), or, where that iteration is still running :data:`STOP_GRACE`
+    seconds later (one long E-step, a Monte Carlo estimate), at the next
+    step of its computation (:func:`decpomdp.runs.poll`; the iteration is
+    dropped); a second one interrupts at once (the last finished iteration
+    is kept); later ones are ignored while the results are written, so the
+    policy file is always complete.
     """
 
     def __init__(self):
         self.count = 0
         self.name = None
+        self.when = None
         self.armed = True
         self.raised = False
         self.previous = {}
@@ -239,6 +254,7 @@ class _Stop:
         self.count += 1
         if self.count == 1:
             self.name = signal.Signals(signum).name
+            self.when = time.monotonic()
             # os.write, not print: a handler may run while print holds stderr's buffer.
             os.write(2, f"\n{self.name}: stopping after the current iteration and keeping the best policy "
                         f"(send it again to stop at once)\n".encode())
@@ -251,6 +267,14 @@ class _Stop:
         if self.count and self.armed and not self.raised:
             self.raised = True
             raise KeyboardInterrupt
+
+    def requested(self) -> bool:
+        """For :func:`decpomdp.runs.watching`: a stop asked for :data:`STOP_GRACE` seconds ago and not
+        yet honoured (an iteration that ends sooner stops at its end, through :meth:`check`)."""
+        if self.count and self.armed and not self.raised and time.monotonic() - self.when >= STOP_GRACE:
+            self.raised = True
+            return True
+        return False
 
     def install(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -279,16 +303,71 @@ def _progress_mode(args) -> str:
     return mode
 
 
+class _Guarded:
+    """Standard output during a solve: the first failure to write (a closed pipe, a full disk) is
+    kept and later writes are dropped, so that no progress line can cost the finished result."""
+
+    def __init__(self, stream):
+        self.stream, self.error = stream, None
+
+    def write(self, text):
+        if self.error is None:
+            try:
+                return self.stream.write(text)
+            except OSError as exc:
+                self.error = exc
+        return len(text)
+
+    def flush(self) -> None:
+        if self.error is None:
+            try:
+                self.stream.flush()
+            except OSError as exc:
+                self.error = exc
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
 def _cmd_solve(args) -> int:
     stop = _Stop()
     stop.install()
+    guarded = sys.stdout = _Guarded(sys.stdout)
     try:
-        return _solve(args, stop)
+        with watching(stop=stop.requested):  # the first signal reaches into a long E-step
+            status = _solve(args, stop)
     except KeyboardInterrupt:
         print("decpomdp solve: interrupted before any policy was evaluated; nothing written", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        status = EXIT_INTERRUPTED
     finally:
+        sys.stdout = guarded.stream
         stop.restore()
+    if guarded.error is None or status != 0:
+        return status
+    _discard_stdout()  # what is still buffered would fail again at exit
+    if isinstance(guarded.error, BrokenPipeError):
+        return EXIT_BROKEN_PIPE
+    print(f"decpomdp solve: error: standard output: {guarded.error.strerror or guarded.error} (what was solved is "
+          + (f"in {args.out})" if args.out is not None else "lost: no --out)"), file=sys.stderr)
+    return EXIT_INPUT
+
+
+def _model_meta(spec: str) -> dict:
+    """What a checkpoint keeps of the MODEL argument: as given, and a file's absolute path (for a
+    resume from another directory)."""
+    meta = {"model": spec}
+    if Path(spec).is_file():
+        meta["model_file"] = str(Path(spec).resolve())
+    return meta
+
+
+def _checkpoint_model(ck):
+    """The model a checkpoint names: its MODEL argument, or where that was a file that is not
+    found from here, the file by its absolute path."""
+    spec, absolute = ck.meta.get("model"), ck.meta.get("model_file")
+    if isinstance(absolute, str) and isinstance(spec, str) and not Path(spec).exists() and Path(absolute).is_file():
+        return absolute
+    return spec if isinstance(spec, str) else None
 
 
 def _solve(args, stop) -> int:
@@ -297,19 +376,20 @@ def _solve(args, stop) -> int:
     if "clusters" in given:
         given["clusters"] = parse_clusters(given["clusters"])
     ck = None
-    if args.resume:
+    if args.resume is not None:
         ck = load_checkpoint(args.resume)
         saved = ck.settings.to_dict()
-        spec = args.model or ck.meta.get("model")
+        spec = args.model or _checkpoint_model(ck)
         if not spec:
             print("decpomdp solve: MODEL is required (the checkpoint does not name it)", file=sys.stderr)
             return EXIT_INPUT
         clash = [f"--{k.replace('_', '-')} {getattr(args, k)} (checkpoint: {saved[k]})" for k, v in given.items()
-                 if Settings(**{k: v}).to_dict()[k] != saved[k]]
+                 if k not in RESUME_FREE and Settings(**{k: v}).to_dict()[k] != saved[k]]
         if clash:
             print(f"decpomdp solve: {args.resume} was made with other settings: {', '.join(clash)}", file=sys.stderr)
             return EXIT_INPUT
-        settings = ck.settings
+        # What decides nothing the restarts compute (the final estimate's episodes) may change.
+        settings = ck.settings.replace(**{k: v for k, v in given.items() if k in RESUME_FREE})
     else:
         spec = args.model
         if not spec:
@@ -317,16 +397,19 @@ def _solve(args, stop) -> int:
             return EXIT_INPUT
         settings = Settings.build(args.time_limit, **given)  # a time limit alone: restarts until then
     # Fail now, not after hours of solving: where results go, and how often progress is shown.
-    ck_path = args.checkpoint or args.resume
+    ck_path = args.checkpoint if args.checkpoint is not None else args.resume
     if args.every < 0:
         raise ValueError(f"--every must be >= 0 (0: no progress lines), got {args.every}")
-    for option, target in (("--out", args.out), ("--checkpoint", ck_path)):
-        if target:
-            check_writable(target, option)
-    if args.out and ck_path and Path(args.out).resolve() == Path(ck_path).resolve():
-        which = "--checkpoint" if args.checkpoint else "--resume (where checkpoints continue)"
+    # Nothing the command reads may be written over (a checkpoint continues into its own file).
+    if args.out is not None and ck_path is not None and Path(args.out).resolve() == Path(ck_path).resolve():
+        which = "--checkpoint" if args.checkpoint is not None else "--resume (where checkpoints continue)"
         raise ValueError(f"--out {args.out} and {which} {ck_path} name the same file: the result would overwrite "
                          "the checkpoint; give them different names")
+    model_file = [spec] if Path(spec).exists() else []
+    if args.out is not None:
+        check_output(args.out, "--out", model_file + [args.resume])
+    if ck_path is not None:
+        check_output(ck_path, "--checkpoint", model_file)
     model = models.get(spec, settings.discount)
     settings = settings.resolved(model)
     # The plan depends only on the policy's structure: any start shows it (and the
@@ -347,10 +430,10 @@ def _solve(args, stop) -> int:
         progress.say(f"resuming {args.resume}: {len(ck.finished)} restarts finished, "
                      f"{len(ck.partial)} in progress, {ck.elapsed:.1f} s so far")
     writer = None
-    if ck_path:
+    if ck_path is not None:
         every = args.checkpoint_every if args.checkpoint_every is not None else (
             ck.every if ck is not None else Checkpointer(ck_path).every)
-        writer = Checkpointer(ck_path, every, meta={"model": spec})
+        writer = Checkpointer(ck_path, every, meta=_model_meta(spec))
 
     def on_record(k, record, policy):
         progress.record(k, record)
@@ -372,9 +455,9 @@ def _solve(args, stop) -> int:
     # From here on a signal is only counted: the results are written whole.
     stop.armed = False
     interrupted = result.interrupted or stop.count > 0
-    progress.close(interrupted)
-    if args.out:
+    if args.out is not None:  # first: nothing printed below can cost the result
         write_result(args.out, result, model, spec, settings)
+    progress.close(interrupted)
     if failure is not None:
         print(f"decpomdp solve: error: {failure}", file=sys.stderr)
         print(f"decpomdp solve: the best of the restarts that ran has value {result.value!r}"
@@ -394,7 +477,7 @@ def _solve(args, stop) -> int:
                  + (f", policy written to {args.out}" if args.out else ""))
     if result.estimate is not None:
         e = result.estimate
-        progress.say(f"simulated value {e.mean:.6g} +- {1.96 * e.stderr:.3g} (95% interval; {e.episodes} episodes, "
+        progress.say(f"simulated value {e.mean:.6g}{_spread(e, 1.96, '95% interval')}; {e.episodes} episodes, "
                      f"seed {settings.seed})")
     return 0
 
@@ -404,6 +487,7 @@ def _size(args):
 
 
 def _cmd_plot(args) -> int:
+    check_output(args.out, "-o", [args.result])
     doc = read_result(args.result)
     try:
         plot_result(doc, args.out, size=_size(args), dpi=args.dpi, title=args.title)
@@ -424,6 +508,8 @@ def _is_policy_file(target: str) -> bool:
 
 
 def _cmd_draw(args) -> int:
+    if args.out != "-":
+        check_output(args.out, "-o", [args.target])
     fmt = args.format or (Path(args.out).suffix.lower().lstrip(".") if args.out != "-" else "dot")
     if fmt == "gv":
         fmt = "dot"
@@ -468,7 +554,7 @@ def _write_text(out: str, text: str) -> int:
     if out == "-":
         sys.stdout.write(text)
     else:
-        Path(out).write_text(text)
+        atomic_write(out, text, "-o")
     return 0
 
 

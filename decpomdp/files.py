@@ -17,10 +17,17 @@ memory_limit="32G")``), the environment variable ``DECPOMDP_MEMORY_LIMIT``
 from __future__ import annotations
 
 import base64
+import contextlib
+import errno
+import glob
 import json
 import math
 import os
 import re
+import select
+import stat
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -173,8 +180,148 @@ def check_memory(nbytes, what: str, advice: str, limit=None) -> None:
     )
 
 
-def atomic_write(path, text: str) -> None:
-    """Write ``text`` to ``path`` so that readers see the old or the new file, never a part.
+#: What a file type is called in messages, by :func:`stat.S_IFMT` of its mode.
+_KINDS = {stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFIFO: "a FIFO (named pipe)",
+          stat.S_IFSOCK: "a socket", stat.S_IFDIR: "a directory"}
+
+
+def file_kind(mode: int) -> str:
+    """What a file of ``mode`` (``os.stat(path).st_mode``) is, in words.
+
+    Examples
+    --------
+    >>> import stat
+    >>> file_kind(stat.S_IFCHR | 0o666), file_kind(stat.S_IFREG | 0o644)
+    ('a character device', 'a regular file')
+    """
+    if stat.S_ISREG(mode):
+        return "a regular file"
+    return _KINDS.get(stat.S_IFMT(mode), "not a regular file")
+
+
+def _stat(path: Path, option: str):
+    """``os.stat(path)`` (through symbolic links), None where nothing is there; a :class:`ValueError`
+    for a symbolic link that loops."""
+    try:
+        return os.stat(path)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise ValueError(f"{option} {path}: a symbolic link that loops (it never reaches a file)") from None
+        raise ValueError(f"{option} {path}: {exc.strerror}") from None
+
+
+def check_output(path, option: str = "output", inputs=()) -> Path:
+    """Where a writer may write ``path``, checked before any work is done: the file itself, or the
+    target of a symbolic link (which then stays a link, to the new file); a :class:`ValueError`
+    naming ``option`` and what is wrong otherwise.
+
+    Every writer of the package goes through here (the command line's ``--out``, ``--checkpoint``,
+    ``plot -o`` and ``draw -o``, :func:`decpomdp.save`, policy and result files, checkpoints), so
+    a write never destroys what it does not own.  Refused: an empty path; a directory; a device,
+    a FIFO, a socket or anything else that is not a regular file; a path that is one of
+    ``inputs`` (the model or policy file read), also through links; a read-only file; a
+    missing or read-only directory.
+
+    Parameters
+    ----------
+    path : str or Path
+    option : str
+        How the path was given, for messages (``"--out"``).
+    inputs : sequence of str or Path
+        Files the command reads (those that do not exist are ignored).
+
+    Returns
+    -------
+    Path
+        The file to replace: ``path``, or the file a symbolic link at ``path`` leads to.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> d = tempfile.mkdtemp(); model = os.path.join(d, "m.dpomdp"); _ = open(model, "w").write("x")
+    >>> check_output(os.path.join(d, "p.json"), "--out").name
+    'p.json'
+    >>> check_output(model, "--out", inputs=[model])  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: --out ...m.dpomdp: is the input file ...m.dpomdp; writing there would destroy it (give another name)
+    >>> check_output(d, "--out")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: --out ...: is a directory, not a file
+    >>> check_output("", "--out")
+    Traceback (most recent call last):
+    ...
+    ValueError: --out: an empty path (give a file name)
+    """
+    if path is None or str(path) == "":
+        raise ValueError(f"{option}: an empty path (give a file name)")
+    path = Path(path)
+    target = Path(os.path.realpath(path)) if path.is_symlink() else path
+    st = _stat(path, option)
+    if st is not None:
+        if stat.S_ISDIR(st.st_mode):
+            raise ValueError(f"{option} {path}: is a directory, not a file")
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"{option} {path}: is {file_kind(st.st_mode)}, not a regular file; writing there would "
+                             "not make a file (give a file name)")
+        for source in inputs:
+            try:
+                same = source is not None and str(source) != "" and os.path.samefile(path, source)
+            except (OSError, ValueError):
+                same = False
+            if same:
+                raise ValueError(f"{option} {path}: is the input file {source}; writing there would destroy it "
+                                 "(give another name)")
+        if not os.access(path, os.W_OK):
+            raise ValueError(f"{option} {path}: the file is not writable")
+    parent = target.resolve().parent
+    if not parent.is_dir():
+        raise ValueError(f"{option} {path}: no such directory {parent}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path}: the directory {parent} is not writable")
+    return target
+
+
+@contextlib.contextmanager
+def atomic_output(path, option: str = "output", inputs=()):
+    """A temporary file to write, that replaces ``path`` when the block ends without an error.
+
+    :func:`check_output` checks ``path`` first (again, if the caller did before the work):
+    through a symbolic link the link's target is replaced and the link stays.  Readers see
+    the old file or the new one, never a part; an interrupted or failed write leaves the old
+    file and removes the temporary one.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "x.bin")
+    >>> with atomic_output(p) as tmp:
+    ...     _ = tmp.write_bytes(b"new")
+    >>> open(p, "rb").read()
+    b'new'
+    """
+    target = check_output(path, option, inputs)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    remove_stale_temporaries(target)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        # Interrupted or failed: leave the previous file, remove the partial one.
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise
+
+
+def atomic_write(path, text, option: str = "output", inputs=()) -> None:
+    """Write ``text`` (str, as UTF-8, or bytes) to ``path`` through :func:`atomic_output`.
 
     Examples
     --------
@@ -183,22 +330,11 @@ def atomic_write(path, text: str) -> None:
     >>> atomic_write(p, "{}"); open(p).read()
     '{}'
     """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    remove_stale_temporaries(path)
-    try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        # Interrupted or failed: leave the previous file, remove the partial one.
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise
+    with atomic_output(path, option, inputs) as tmp:
+        if isinstance(text, bytes):
+            tmp.write_bytes(text)
+        else:
+            tmp.write_text(text, encoding="utf-8")
 
 
 def _alive(pid: int) -> bool:
@@ -212,7 +348,7 @@ def _alive(pid: int) -> bool:
 
 
 def remove_stale_temporaries(path) -> list:
-    """Remove the temporary files of :func:`atomic_write` for ``path`` left by
+    """Remove the temporary files of :func:`atomic_output` for ``path`` left by
     processes that no longer run (killed while writing); returns them.
 
     Examples
@@ -226,7 +362,7 @@ def remove_stale_temporaries(path) -> list:
     path = Path(path)
     removed = []
     try:
-        candidates = list(path.parent.glob(f".{path.name}.*.tmp"))
+        candidates = list(path.parent.glob(f".{glob.escape(path.name)}.*.tmp"))
     except OSError:
         return removed
     for tmp in candidates:
@@ -240,30 +376,45 @@ def remove_stale_temporaries(path) -> list:
     return removed
 
 
-def check_writable(path, option: str = "output") -> Path:
-    """``path`` if a file can be written there, else a :class:`ValueError` saying
-    why, before any work is done (an existing directory, a missing or
-    read-only directory, a read-only file).
+def dumps(doc, **options) -> str:
+    """``doc`` as strict JSON text (:func:`json.dumps` with ``options``), or a :class:`ValueError`
+    naming the first number that is not finite: NaN and the infinities have no JSON form (a
+    statistic that is undefined is written ``null``, with its reason, by whoever computes it).
 
     Examples
     --------
-    >>> import tempfile
-    >>> check_writable(tempfile.mkdtemp(), "--out")  # doctest: +ELLIPSIS
+    >>> dumps({"a": [1.5, None]})
+    '{"a": [1.5, null]}'
+    >>> dumps({"runs": [{"value": float("nan")}]})
     Traceback (most recent call last):
     ...
-    ValueError: --out ...: is a directory, not a file
+    ValueError: not JSON: runs[0].value is nan (NaN and the infinities have no JSON form)
     """
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{option} {path}: is a directory, not a file")
-    parent = path.resolve().parent
-    if not parent.is_dir():
-        raise ValueError(f"{option} {path}: no such directory {parent}")
-    if path.exists() and not os.access(path, os.W_OK):
-        raise ValueError(f"{option} {path}: the file is not writable")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"{option} {path}: the directory {parent} is not writable")
-    return path
+    try:
+        return json.dumps(doc, allow_nan=False, **options)
+    except ValueError:
+        where = _nonfinite(doc, "")
+        if where is None:
+            raise
+        raise ValueError(f"not JSON: {where[0] or 'the document'} is {where[1]!r} (NaN and the infinities have no "
+                         "JSON form)") from None
+
+
+def _nonfinite(doc, where: str):
+    """``(where, value)`` of the first number in ``doc`` that is not finite, else None."""
+    if isinstance(doc, float):
+        return None if math.isfinite(doc) else (where, doc)
+    if isinstance(doc, dict):
+        items = ((f"{where}.{k}" if where else str(k), v) for k, v in doc.items())
+    elif isinstance(doc, (list, tuple)):
+        items = ((f"{where}[{k}]", v) for k, v in enumerate(doc))
+    else:
+        return None
+    for key, value in items:
+        found = _nonfinite(value, key)
+        if found is not None:
+            return found
+    return None
 
 
 def encode_floats(array) -> str:
@@ -291,6 +442,100 @@ def decode_floats(text: str, shape, what: str = "array"):
     return np.frombuffer(raw, dtype="<f8").astype(float).reshape(shape)
 
 
+#: Seconds a read waits for the writer of a FIFO (named pipe) that has none, before refusing it.
+FIFO_WAIT = 5.0
+
+#: Bytes read at a time from a file that is not a regular file (a device, a pipe).
+CHUNK = 2**20
+
+
+def read_input(path, what: str = "file", per_byte: float = 1, advice: str = "check that this is the right file",
+               limit=None) -> bytes:
+    """The bytes of the file at ``path``, read within the memory limit: the one reader of every input.
+
+    A regular file's size is checked against the limit before it is read; anything else (a
+    character device such as ``/dev/zero``, whose size shows 0; a FIFO; a socket) is read in
+    pieces and refused as soon as what came would pass the limit.  A FIFO without a writer
+    is waited for :data:`FIFO_WAIT` seconds, then refused; it never blocks for good.
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str
+        What the file is to hold, for messages (``"policy file"``).
+    per_byte : float
+        Bytes of memory the caller needs per byte of the file (its text and what it parses).
+    advice : str
+        What to do instead, where the file is too large.
+    limit : optional
+        As :func:`check_memory`'s ``limit``.
+
+    Raises
+    ------
+    ResourceError
+        The file (or what came from it so far) would need more than the memory limit.
+    ValueError
+        A directory, a symbolic link that loops, a FIFO that nothing writes to.
+    OSError
+        The file cannot be opened (a missing file: :class:`FileNotFoundError`).
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> d = tempfile.mkdtemp(); p = os.path.join(d, "x.json"); _ = open(p, "w").write("[1]")
+    >>> read_input(p)
+    b'[1]'
+    >>> read_input(p, "policy file", per_byte=10**6, limit="1M")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    decpomdp.files.ResourceError: ...x.json: reading a policy file of 3 bytes would need about 2.86 MiB, more than the memory limit of 1 MiB (the memory_limit option; ...); check that this is the right file
+    """
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise ValueError(f"{path}: a symbolic link that loops (it never reaches a file)") from None
+        raise
+    if stat.S_ISDIR(st.st_mode):
+        raise ValueError(f"{path}: is a directory, not a {what}")
+    if stat.S_ISREG(st.st_mode):
+        check_memory(per_byte * st.st_size, f"{path}: reading a {what} of {st.st_size:,} bytes", advice, limit)
+        with open(path, "rb") as fh:
+            return fh.read()
+    kind = file_kind(st.st_mode)
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        return _read_special(fd, path, kind, what, per_byte, advice, limit, stat.S_ISFIFO(st.st_mode))
+    finally:
+        os.close(fd)
+
+
+def _read_special(fd: int, path: Path, kind: str, what: str, per_byte, advice, limit, fifo: bool) -> bytes:
+    """Everything ``fd`` gives until its end, in pieces, each checked against the memory limit."""
+    chunks: list = []
+    total = 0
+    started = time.monotonic()
+    while True:
+        try:
+            chunk = os.read(fd, CHUNK)
+        except BlockingIOError:  # a writer, but nothing yet
+            select.select([fd], [], [], 0.1)
+            continue
+        if not chunk:
+            # A FIFO reads as ended while no writer has opened it: wait a little for one.
+            if fifo and not chunks and time.monotonic() - started < FIFO_WAIT:
+                time.sleep(0.02)
+                continue
+            if fifo and not chunks:
+                raise ValueError(f"{path}: {kind} that nothing wrote to within {FIFO_WAIT:g} s, not a {what}")
+            return b"".join(chunks)
+        total += len(chunk)
+        check_memory(per_byte * total, f"{path} ({kind}): a {what} of more than {total - len(chunk):,} bytes",
+                     advice, limit)
+        chunks.append(chunk)
+
+
 #: Bytes of memory per byte of a JSON file while it is read (text and parsed objects).
 JSON_BYTES = 10
 
@@ -311,19 +556,19 @@ def read_json(path, what: str = "file"):
     ...
     ValueError: ...x.json: not valid JSON (Expecting ',' delimiter: line 1 column 6 (char 5))
     """
-    try:
-        size = Path(path).stat().st_size
-    except OSError:
-        size = 0  # reported by the read below
     # The text, and Python's objects for its numbers (about 32 bytes for some 20 characters each).
-    check_memory(JSON_BYTES * size, f"{path}: reading a {what} of {size} bytes", "check that this is the right file")
+    raw = read_input(path, what, JSON_BYTES)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: not a text {what} (not UTF-8: {exc.reason} at byte {exc.start})") from None
+    if text.startswith("\ufeff"):  # a UTF-8 byte order mark
+        text = text[1:]
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from None
     except RecursionError:
         raise ValueError(f"{path}: JSON nested too deeply to be a {what}") from None
+    except ValueError:  # an integer of more digits than Python converts
+        raise ValueError(f"{path}: not a {what}: a number of more than {sys.get_int_max_str_digits()} digits") from None

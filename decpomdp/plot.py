@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import atomic_output
 from .solver.document import read_result, result_runs
 
 #: Default picture size in pixels (width, height) and resolution.
@@ -35,8 +36,11 @@ def figure(size=DEFAULT_SIZE, dpi: int = DEFAULT_DPI):
 
 
 def save_figure(fig, path, dpi: int = DEFAULT_DPI) -> None:
-    """Write ``fig`` to ``path`` (format from the extension) at exactly its pixel size."""
-    fig.savefig(path, dpi=dpi)
+    """Write ``fig`` to ``path`` (format from the extension, PNG without one) at exactly its pixel
+    size, atomically and never where :func:`decpomdp.files.check_output` refuses it."""
+    fmt = Path(path).suffix.lower().lstrip(".") or "png"
+    with atomic_output(path, "picture") as tmp:
+        fig.savefig(tmp, dpi=dpi, format=fmt)
 
 
 def plot_result(result, path=None, *, size=DEFAULT_SIZE, dpi: int = DEFAULT_DPI, title: str | None = None):

@@ -6,11 +6,20 @@ with its value), a :class:`StopReason` and a :class:`RunResult`.  Its time
 is read from one :class:`Clock`, which also holds the solve's deadline.
 These live here, below EM, the planners and the solver, because all of
 them produce or consume runs.
+
+Long computations (message steps, linear solves, a Monte Carlo estimate) call
+:func:`poll` between their steps.  Outside a solve it does nothing; inside
+:func:`watching` it raises :class:`TimeUp` once the watched clock's deadline
+has passed and ``KeyboardInterrupt`` once a stop was requested (the first
+Ctrl-C of the command line, the stop event of a worker), so a single long
+E-step honours both.
 """
 
 from __future__ import annotations
 
+import contextlib
 import enum
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -104,6 +113,108 @@ class Clock:
         """The clock of :meth:`to_wall`'s values, in this process."""
         shift = time.perf_counter() - time.time()
         return cls(start + shift, None if deadline is None else deadline + shift)
+
+    @property
+    def limit(self) -> float | None:
+        """The time limit in seconds from the start (None: none); a checkpoint stores it.
+
+        Examples
+        --------
+        >>> round(Clock.started(time_limit=2.0, elapsed=6.0).limit, 6)  # 6 s done, 2 s left
+        8.0
+        """
+        return None if self.deadline is None else self.deadline - self.start
+
+
+#: Seconds a stop request leaves the iteration in progress to end by itself before :func:`poll`
+#: cuts the computation (one long E-step, a Monte Carlo estimate).
+STOP_GRACE = 1.0
+
+
+def graced(requested, grace: float = STOP_GRACE, interval: float = 0.0):
+    """``requested`` (a callable: is a stop asked for?) as :func:`watching` takes it: true once,
+    ``grace`` seconds after ``requested`` was first seen true (asked at most every ``interval``
+    seconds: a Dask event is a round trip).
+
+    Examples
+    --------
+    >>> check = graced(lambda: True, grace=0.0)
+    >>> check(), check(), check()  # seen, then honoured once
+    (False, True, False)
+    """
+    state = {"since": None, "asked": -float("inf"), "fired": False}
+
+    def check() -> bool:
+        if state["fired"]:
+            return False
+        now = time.monotonic()
+        if state["since"] is None:
+            if now - state["asked"] >= interval:
+                state["asked"] = now
+                if requested():
+                    state["since"] = now
+            return False
+        if now - state["since"] >= grace:
+            state["fired"] = True
+            return True
+        return False
+
+    return check
+
+
+class TimeUp(BaseException):
+    """Raised by :func:`poll` inside :func:`watching` a clock whose deadline has passed.
+
+    A ``BaseException``, like ``KeyboardInterrupt``: no ``except Exception`` of a planner
+    turns it into a failure.  Whoever watches the clock catches it and keeps what it
+    had committed (EM its last iteration, a Monte Carlo estimate nothing).
+    """
+
+
+_LOCAL = threading.local()
+
+
+def _watches() -> list:
+    watches = getattr(_LOCAL, "watches", None)
+    if watches is None:
+        watches = _LOCAL.watches = []
+    return watches
+
+
+@contextlib.contextmanager
+def watching(clock: "Clock | None" = None, stop=None):
+    """Make :func:`poll` raise :class:`TimeUp` past ``clock``'s deadline and ``KeyboardInterrupt``
+    when ``stop()`` is true, within the block (in this thread; blocks nest).
+
+    Examples
+    --------
+    >>> with watching(Clock(time.perf_counter(), deadline=0.0)):
+    ...     try:
+    ...         poll()
+    ...     except TimeUp:
+    ...         print("time is up")
+    time is up
+    >>> poll()  # outside: nothing to watch
+    """
+    entry = (None if clock is None or clock.deadline is None else clock, stop)
+    watches = _watches()
+    watches.append(entry)
+    try:
+        yield
+    finally:
+        watches.remove(entry)
+
+
+def poll() -> None:
+    """For long computations, between two steps: see the module notes and :func:`watching`."""
+    watches = getattr(_LOCAL, "watches", None)
+    if not watches:
+        return
+    for clock, stop in watches:
+        if stop is not None and stop():
+            raise KeyboardInterrupt
+        if clock is not None and time.perf_counter() >= clock.deadline:
+            raise TimeUp
 
 
 @dataclass

@@ -27,18 +27,16 @@ the top level a :class:`PolicyWarning`.
 
 from __future__ import annotations
 
-import json
 import math
 import numbers
 import sys
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..files import check_memory, read_json
+from ..files import atomic_write, check_memory, dumps, read_json
 from .controller import Controller, PolicyError
 from .fsc import FSC
 from .mealy import Mealy
@@ -276,9 +274,10 @@ class JointPolicy:
         """Write the policy as ``decpomdp-fsc/1`` JSON; ``extra`` keys are added.
 
         Floats are written with ``repr`` precision, so loading gives the
-        identical tables.
+        identical tables.  The file is replaced atomically, and never where
+        :func:`decpomdp.files.check_output` refuses it (a directory, a device, ...).
         """
-        Path(path).write_text(json.dumps(self.to_dict(discount, **extra), indent=1) + "\n")
+        atomic_write(path, dumps(self.to_dict(discount, **extra), indent=1) + "\n", "policy file")
 
     @classmethod
     def from_dict(cls, doc: Mapping, source: str = "policy") -> "JointPolicy":

@@ -14,7 +14,7 @@ from __future__ import annotations
 from ..controllers import JointPolicy
 from ..inference import reward_scale
 from ..inference.plan import EngineChoice
-from ..runs import Clock, Record, RunResult, StopReason
+from ..runs import Clock, Record, RunResult, StopReason, TimeUp, watching
 from .accelerate import ACCELERATORS, Iteration
 from .mstep import m_step
 from .options import EMOptions
@@ -83,8 +83,10 @@ def run_em(model, policy: JointPolicy | None, settings=None, *, callback=None, s
         step's callbacks; used for checkpoints.
     clock : Clock, optional
         The solve's clock: ``Record.seconds`` counts from its start, and past
-        its deadline the run stops at the next commit (``stopped ==
-        "time_limit"``; the result is complete, not interrupted).  Without
+        its deadline the run stops at the next commit, or, after its first
+        step, within the step in progress (a long E-step is cut, through
+        :func:`decpomdp.runs.poll`, and the run ends at its last commit):
+        ``stopped == "time_limit"``, the result complete, not interrupted.  Without
         it, ``start_time`` and ``deadline`` (``time.perf_counter()`` values)
         make one; a continued run's clock goes on from its last record.
     seed, restart : optional
@@ -148,7 +150,14 @@ def run_em(model, policy: JointPolicy | None, settings=None, *, callback=None, s
     try:
         while committed is None or committed.stopped is None:
             budget = max_iter + 1 - em.e_steps
-            step = accelerate(em, policy, budget, accel_state)
+            # Past the deadline a step in progress is cut (a long E-step): the run ends at its
+            # last commit.  Its first step always runs, so that it has a policy to return.
+            try:
+                with watching(clock if committed is not None else None):
+                    step = accelerate(em, policy, budget, accel_state)
+            except TimeUp:
+                stopped = StopReason.TIME_LIMIT
+                break
             reason, new = None, []
             for evaluated, estep, e_steps, m_steps in step.accepted:
                 record = Record(len(history), estep.likelihood, estep.value, clock.seconds(), e_steps, m_steps)

@@ -47,6 +47,7 @@ import math
 import numpy as np
 
 from ..dbn import Contraction, Factor, Gradient, Slot, align, base_name, is_next, next_name
+from ..runs import poll
 from .linear import SolveError
 from .scale import reward_ranges
 from ..lazy import lazy_module
@@ -104,6 +105,11 @@ class _Part:
     @property
     def largest(self) -> int:
         return self.fn.largest or 0
+
+    @property
+    def cost(self) -> int:
+        """Index-space entries of one call (an estimate of its work)."""
+        return self.fn.cost or 0
 
 
 def _center(vectors, mus) -> list:
@@ -356,6 +362,7 @@ class FactoredNetwork:
         stationary = False
         tail = 1.0
         while True:
+            poll()  # one long E-step honours the time limit and a stop request
             # Each marginal's mass is the product of its inputs' masses: a round-off
             # excess would compound (x3 per step with three inputs), so it is divided out.
             new = [m / m.sum() for m in (part(tables, mu) for part in self.forward)]
@@ -488,6 +495,7 @@ class FactoredNetwork:
             lam = [tail * v for v in _center(g, mu)]
             add_occupancy(mu, 0.0, tail * expected[T])
         for t in range(T - 1, -1, -1):
+            poll()
             mu = mus[t]
             back = self._vjp(tables, mu, lam, grads)
             g = self._expect_gradient(tables, mu, rpi)

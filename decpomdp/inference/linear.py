@@ -41,6 +41,7 @@ import numpy as np
 
 from .scale import EvaluationError
 from ..lazy import lazy_module
+from ..runs import poll
 
 sp = lazy_module("scipy.sparse")
 spla = lazy_module("scipy.sparse.linalg")
@@ -217,8 +218,12 @@ class DiscountedSystem:
     def _krylov(self, b, tol, transpose, guess=None):
         n, shape, gamma = self.size, self.shape, self.gamma
         step = self._forward if transpose else self._backup
-        A = spla.LinearOperator((n, n), matvec=lambda v: v - gamma * step(v.reshape(shape)).reshape(-1),
-                                dtype=float)
+
+        def matvec(v):
+            poll()  # a long solve honours the time limit and a stop request
+            return v - gamma * step(v.reshape(shape)).reshape(-1)
+
+        A = spla.LinearOperator((n, n), matvec=matvec, dtype=float)
         M = None
         if self.preconditioner is not None:
             pre = self.preconditioner
@@ -286,6 +291,7 @@ class DiscountedSystem:
         limit = int(math.ceil(math.log(tol * (1 - self.gamma) / 4) / math.log(self.gamma))) + 10
         x = b.copy()
         for k in range(1, limit + 1):
+            poll()
             x = b + self.gamma * step(x)
             if k % 16 == 0 and self._accurate(x, b, transpose, tol)[0]:
                 return x, k

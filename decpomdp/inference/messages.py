@@ -18,10 +18,12 @@ neither underflows however long the horizon.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..runs import poll
 from .linear import MESSAGE_TOL, DenseSystem
 from .scale import RewardScale
 
@@ -80,6 +82,20 @@ def linear_messages(network, priors, tables, scale: RewardScale) -> Messages:
     return Messages(alpha, beta, reward, likelihood, scale.value(likelihood), 0, network.state_inds)
 
 
+def series_steps(gamma: float, tol: float = 1e-10, max_steps: int = 100000) -> int:
+    """The steps :func:`series_messages` takes at most at discount ``gamma``: until the neglected
+    tail ``gamma^(k+1)`` is below ``tol``.
+
+    Examples
+    --------
+    >>> series_steps(0.9), series_steps(1.0)
+    (218, 100000)
+    """
+    if not 0.0 < gamma < 1.0:
+        return max_steps
+    return min(max_steps, max(1, math.ceil(math.log(tol) / math.log(gamma)) - 1))
+
+
 def series_messages(network, priors, tables, scale: RewardScale, tol: float = 1e-10,
                     max_steps: int = 100000) -> Messages:
     """alpha^, beta^ and the likelihood by step-by-step propagation (the paper's method).
@@ -108,6 +124,7 @@ def series_messages(network, priors, tables, scale: RewardScale, tol: float = 1e
     weight = 1 - gamma
     steps = 0
     for steps in range(1, max_steps + 1):
+        poll()  # one long E-step honours the time limit and a stop request
         a_next = network.forward(*tables, a)
         b_next = network.backup(*tables, b)
         weight *= gamma

@@ -29,6 +29,10 @@ from .clusters import check_clusters
 from .engines import ENGINES, EngineError, PlanFacts, interface_sizes
 from .scale import reward_scale
 
+class CostWarning(UserWarning):
+    """A computation is estimated to take long (one E-step, say; see :meth:`Plan.e_step_seconds`)."""
+
+
 #: The automatic choice's order.
 AUTO_ORDER = ("decomposed", "factored", "sparse", "dense", "series")
 #: Valid ``method`` names.
@@ -106,6 +110,23 @@ class Plan:
         """Joint (state, joint node) entries of the whole model."""
         return self.joint_states * self.joint_nodes
 
+    def e_step_seconds(self, gamma: float) -> float | None:
+        """A lower bound on the seconds of one E-step at discount ``gamma`` (the engine's, or its
+        reward groups' together; see :meth:`~decpomdp.inference.Engine.e_step_seconds`), None
+        where the engine does not estimate it.
+
+        Examples
+        --------
+        >>> import decpomdp as dp
+        >>> m = dp.models.dectiger()
+        >>> plan(m, dp.random_policy(m, 2, seed=0)).e_step_seconds(0.9) < 0.01
+        True
+        """
+        if self.groups:
+            known = [s for s in (g.plan.e_step_seconds(gamma) for g in self.groups) if s is not None]
+            return sum(known) if known else None
+        return self.engine.e_step_seconds(gamma)
+
     def lines(self, max_groups: int = 8) -> list:
         """The report, line by line (see :meth:`__str__`)."""
         how = "auto" if self.method == "auto" else "forced"
@@ -171,6 +192,10 @@ def _plan(model, policy, method, clusters=None, order=AUTO_ORDER) -> Plan:
                 try:
                     engine = _build(name, model, policy, clusters)
                 except (ResourceError, EngineError) as exc:  # it would not fit: the next engine
+                    if name == "factored" and clusters is not None:
+                        # Clusters given are for the factored engine: never another one instead, silently.
+                        raise EngineError(f"the factored engine over the clusters given cannot be built for model "
+                                          f"{model.name}: {exc}") from None
                     passed.append((name, str(exc)))
                     continue
                 return _planned(engine, "auto", verdict.reason, model, states, nodes, passed)

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..dbn import next_name
 from ..files import check_memory
+from ..runs import poll
 from .scale import EvaluationError
 
 
@@ -65,6 +66,25 @@ def _draw(sampler, values, rng, n):
         values[c] = v
 
 
+def check_simulation_memory(model, policy, episodes: int, option: str = "episodes") -> None:
+    """Refuse (:class:`~decpomdp.files.ResourceError`) simulating ``episodes`` episodes of ``policy``
+    (or any policy of its structure) at once where that would need more than the memory limit:
+    per episode, the current and next value of every variable and node, the returns and a draw.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m = dp.models.dectiger(); pol = dp.random_policy(m, 2, seed=0)
+    >>> check_simulation_memory(m, pol, 10**12)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    decpomdp.files.ResourceError: simulating 1,000,000,000,000 episodes at once would need about 1.6e+02 TiB, ...
+    """
+    n_values = 2 * (len(model.variables_list()) + len(policy.bind(model).nodes)) + 4
+    check_memory(16 * episodes * n_values, f"simulating {episodes:,} episodes at once",
+                 f"use fewer {option} (the standard error shrinks as 1/sqrt(episodes)) and average several runs")
+
+
 def simulate(model, policy, episodes: int = 10000, horizon: int | None = None, seed=None,
              discount=None) -> SimulationResult:
     """Monte Carlo estimate of ``V(b0)``: mean discounted return of sampled episodes.
@@ -116,10 +136,7 @@ def simulate(model, policy, episodes: int = 10000, horizon: int | None = None, s
     episodes, horizon = int(episodes), int(horizon)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     bound = policy.bind(model)
-    # Per episode: the current and next value of every variable and node, the returns and a draw.
-    n_values = 2 * (len(model.variables_list()) + len(bound.nodes)) + 4
-    check_memory(16 * episodes * n_values, f"simulating {episodes} episodes at once",
-                 "simulate fewer episodes (the standard error shrinks as 1/sqrt(episodes)) and average several runs")
+    check_simulation_memory(model, policy, episodes)
     prior = [(_sampler(f)) for f in sampling_order(list(model.initial) + list(bound.prior), [])]
     carried = [v.name for v in model.states] + [v.name for v in bound.nodes]
     step_factors = list(model.transitions) + list(model.observations) + list(bound.step)
@@ -131,6 +148,7 @@ def simulate(model, policy, episodes: int = 10000, horizon: int | None = None, s
     returns = np.zeros(episodes)
     weight = 1.0
     for _ in range(horizon):
+        poll()  # a long estimate honours the time limit and a stop request
         for s in step:
             _draw(s, values, rng, episodes)
         for inds, data in rewards:

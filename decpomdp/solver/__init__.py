@@ -12,7 +12,7 @@ from .document import read_result, result_document, result_runs, write_result
 from .restarts import restart_seed, restart_seeds, run_restart, start_policy
 from .results import SolveResult
 from .schedules import SCHEDULES, algorithm_names, schedule_for
-from .settings import TIME_LIMIT_RESTARTS, Execution, Settings, SettingsError
+from .settings import RESUME_FREE, TIME_LIMIT_RESTARTS, Execution, Settings, SettingsError
 from .solve import resume, solve
 
 __all__ = [
@@ -21,6 +21,7 @@ __all__ = [
     "Checkpointer",
     "DEFAULT_CHECKPOINT_EVERY",
     "Execution",
+    "RESUME_FREE",
     "SCHEDULES",
     "Settings",
     "SettingsError",

@@ -11,6 +11,7 @@ A checkpoint is a JSON document (``"format": "decpomdp-checkpoint/1"``)::
      "meta": {...},            # free-form, e.g. the command line's model argument
      "every": 100,             # iterations between checkpoints
      "elapsed": 12.5,          # seconds of solving so far (the resumed clock starts here)
+     "time_limit": 60.0,       # the solve's time limit, over all its seconds (null: none); a resume keeps it
      "finished": [{"restart": k, "seed": [seed, k], "value": ..., "likelihood": ...,
                    "converged": ..., "stopped": ..., "planner": ..., "policy": {decpomdp-fsc/1},
                    "records": [[iteration, likelihood, value, seconds, e_steps, m_steps], ...]}, ...],
@@ -38,15 +39,14 @@ always complete, even if the process is killed while writing.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..controllers import JointPolicy
 from ..em import RunState
-from ..files import atomic_write, read_json
+from ..files import atomic_write, dumps, read_json
 from ..runs import Record, RunResult, StopReason
-from .settings import Execution, Settings, SettingsError
+from .settings import RESUME_FREE, Execution, Settings, SettingsError
 
 DEFAULT_CHECKPOINT_EVERY = Execution.checkpoint_every
 
@@ -55,6 +55,10 @@ FORMAT = "decpomdp-checkpoint/1"
 
 class CheckpointError(ValueError):
     """A checkpoint is malformed or belongs to another model or settings."""
+
+
+class CheckpointWarning(UserWarning):
+    """A checkpoint could not be written (a full disk, say); the solve goes on without it."""
 
 
 def model_signature(model) -> dict:
@@ -73,7 +77,7 @@ def model_signature(model) -> dict:
 
 def _row(r: Record) -> str:
     row = [r.iteration, r.likelihood, r.value, r.seconds, r.e_steps, r.m_steps]
-    return json.dumps(row if r.phase == "em" else row + [r.phase])
+    return dumps(row if r.phase == "em" else row + [r.phase])
 
 
 def _records(rows) -> list:
@@ -99,7 +103,7 @@ def run_to_json(k: int, run: RunResult) -> str:
     head = {"restart": k, "seed": list(run.seed) if isinstance(run.seed, tuple) else run.seed,
             "value": run.value, "likelihood": run.likelihood, "converged": run.converged,
             "stopped": run.stopped, "planner": run.planner, "policy": run.policy.to_dict()}
-    body = json.dumps(head)
+    body = dumps(head)
     return body[:-1] + ', "records": [' + ", ".join(_row(r) for r in run.history) + "]}"
 
 
@@ -147,6 +151,7 @@ class Checkpoint:
     elapsed : float         seconds of solving before the checkpoint
     every : int             iterations between checkpoints
     meta : dict
+    time_limit : float or None  the solve's time limit (seconds over the whole solve)
     """
 
     settings: Settings
@@ -156,6 +161,7 @@ class Checkpoint:
     elapsed: float = 0.0
     every: int = DEFAULT_CHECKPOINT_EVERY
     meta: dict = field(default_factory=dict)
+    time_limit: float | None = None
 
     @property
     def complete(self) -> bool:
@@ -165,18 +171,21 @@ class Checkpoint:
     def check(self, model, settings: Settings) -> None:
         """Raise :class:`CheckpointError` unless ``model`` and ``settings`` are the checkpoint's.
 
-        The model is compared by content (:meth:`DecPOMDP.digest`; checkpoints
-        from before digests by name and sizes), and every stored restart index
-        must be one of the settings' restarts.
+        The model is compared by content (:meth:`DecPOMDP.digest`, whatever its
+        name: a renamed file is the same model; checkpoints from before digests
+        by name and sizes), and every stored restart index must be one of the
+        settings' restarts.  The settings of :data:`RESUME_FREE` may differ.
         """
         mine = model_signature(model)
         keys = [k for k in mine if k in self.model]  # older checkpoints have no digest
+        if "digest" in keys:
+            keys.remove("name")
         if any(mine[k] != self.model[k] for k in keys):
             diff = ", ".join(f"{k} {self.model[k]!r} (now {mine[k]!r})" for k in keys if mine[k] != self.model[k])
             if "digest" in keys and mine["digest"] != self.model["digest"] and len(diff.split(", ")) == 1:
                 diff += " (the model's tables changed since the checkpoint was written)"
             raise CheckpointError(f"checkpoint is of another model: {diff}")
-        diff = self.settings.differences(settings)
+        diff = self.settings.differences(settings, ignore=RESUME_FREE)
         if diff:
             raise CheckpointError("checkpoint was made with other settings: "
                                   + ", ".join(f"{k} {a!r} (now {b!r})" for k, a, b in diff))
@@ -198,6 +207,17 @@ class Checkpoint:
             if not abs(exact - run.value) <= rtol * max(1.0, abs(exact)):
                 raise CheckpointError(f"checkpoint restart {k}: stored value {run.value!r} is not its policy's "
                                       f"exact value {exact!r}")
+
+
+def _by_restart(entries, read, what: str) -> dict:
+    """Restart index -> ``read(entry)``; a :class:`CheckpointError` for an index listed twice."""
+    out = {}
+    for d in entries:
+        k = int(d["restart"])
+        if k in out:
+            raise CheckpointError(f"restart {k} is listed twice among the restarts {what}")
+        out[k] = read(d)
+    return out
 
 
 def load_checkpoint(path) -> Checkpoint:
@@ -226,10 +246,13 @@ def load_checkpoint(path) -> Checkpoint:
     if not isinstance(meta, dict):
         raise CheckpointError(f"{path}: malformed checkpoint (\"meta\" is {type(meta).__name__}, not an object)")
     try:
-        finished = {int(d["restart"]): run_from_dict(d) for d in doc["finished"]}
-        partial = {int(d["restart"]): state_from_dict(d) for d in doc["partial"]}
+        finished = _by_restart(doc["finished"], run_from_dict, "finished")
+        partial = _by_restart(doc["partial"], state_from_dict, "in progress")
+        limit = doc.get("time_limit")
+        if limit is not None:
+            limit = Execution(time_limit=limit).time_limit
         return Checkpoint(Settings.from_dict(doc["settings"]), doc["model"], finished, partial,
-                          float(doc["elapsed"]), int(doc.get("every", DEFAULT_CHECKPOINT_EVERY)), meta)
+                          float(doc["elapsed"]), int(doc.get("every", DEFAULT_CHECKPOINT_EVERY)), meta, limit)
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, (CheckpointError, SettingsError)):
             raise CheckpointError(f"{path}: {exc}") from None
@@ -295,17 +318,19 @@ class Checkpointer:
                 "best_is_policy": best_is_policy, "best_index": state.best_index,
                 "engine_state": engine_state, "accel_state": state.accel_state,
                 "e_steps": state.e_steps, "m_steps": state.m_steps}
-        return json.dumps(head)[:-1] + ', "records": [' + ", ".join(rows) + "]}"
+        return dumps(head)[:-1] + ', "records": [' + ", ".join(rows) + "]}"
 
-    def write(self, model, settings: Settings, finished: dict, partial: dict, elapsed: float) -> None:
-        """Replace the checkpoint file with this state of the solve."""
+    def write(self, model, settings: Settings, finished: dict, partial: dict, elapsed: float,
+              time_limit: float | None = None) -> None:
+        """Replace the checkpoint file with this state of the solve (``time_limit``: the solve's,
+        in seconds over all its time, which a resume keeps)."""
         head = {"format": FORMAT, "settings": settings.to_dict(), "model": model_signature(model),
-                "meta": self.meta, "every": self.every, "elapsed": elapsed}
-        parts = [json.dumps(head)[:-1],
+                "meta": self.meta, "every": self.every, "elapsed": elapsed, "time_limit": time_limit}
+        parts = [dumps(head)[:-1],
                  ', "finished": [' + ",\n".join(self._finished_json(k, finished[k]) for k in sorted(finished)) + "]",
                  ', "partial": [' + ",\n".join(self._partial_json(k, partial[k]) for k in sorted(partial)) + "]}\n"]
         for k in list(self._rows):
             if k not in partial:
                 del self._rows[k]
-        atomic_write(self.path, "".join(parts))
+        atomic_write(self.path, "".join(parts), "checkpoint")
         self.writes += 1

@@ -31,11 +31,11 @@ repeats it exactly.
 
 from __future__ import annotations
 
-import json
+import math
 
 import numpy as np
 
-from ..files import atomic_write, read_json
+from ..files import atomic_write, dumps, read_json
 from ..inference.plan import EngineChoice
 
 #: The history's columns (files from before accelerated EM have the first four).
@@ -109,12 +109,28 @@ def result_document(result, model, spec=None, settings=None) -> dict:
     extra["values"] = "exact" if result.exact else "approximate"
     extra["engine"] = engine_document(report)
     if result.estimate is not None:
-        e = result.estimate
-        extra["estimate"] = {"mean": e.mean, "stderr": e.stderr,
-                             "interval": [e.mean - 1.96 * e.stderr, e.mean + 1.96 * e.stderr],
-                             "episodes": e.episodes, "horizon": e.horizon,
-                             "seed": settings.seed if settings is not None else None}
+        extra["estimate"] = estimate_document(result.estimate, settings.seed if settings is not None else None)
+    elif result.estimate_note is not None:
+        extra["estimate"] = None
+        extra["estimate_note"] = result.estimate_note
     return result.policy.to_dict(model.discount, **extra)
+
+
+def estimate_document(e, seed=None) -> dict:
+    """What a result file says of a Monte Carlo estimate (strict JSON: from one episode the
+    standard error is undefined, ``null``, and ``note`` says why).
+
+    Examples
+    --------
+    >>> from decpomdp.inference import SimulationResult
+    >>> estimate_document(SimulationResult(-20.0, float("nan"), 1, 88))["note"]
+    'one episode: no standard error'
+    """
+    doc = {"mean": e.mean, "stderr": e.stderr, "interval": [e.mean - 1.96 * e.stderr, e.mean + 1.96 * e.stderr],
+           "episodes": e.episodes, "horizon": e.horizon, "seed": seed}
+    if not math.isfinite(e.stderr):
+        doc.update(stderr=None, interval=None, note="one episode: no standard error")
+    return doc
 
 
 def controller_sizes(policy) -> list:
@@ -141,7 +157,7 @@ def engine_document(p) -> dict:
 
 def write_result(path, result, model, spec=None, settings=None) -> None:
     """Write :func:`result_document` to ``path`` atomically."""
-    atomic_write(path, json.dumps(result_document(result, model, spec, settings), indent=1) + "\n")
+    atomic_write(path, dumps(result_document(result, model, spec, settings), indent=1) + "\n", "result file")
 
 
 def read_result(path) -> dict:

@@ -19,6 +19,7 @@ Workers ignore SIGINT and SIGTERM themselves; only the caller decides.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import itertools
 import multiprocessing as mp
 import pickle
 import queue as queue_module
@@ -27,7 +28,7 @@ import time
 import uuid
 
 from ..planners import PlannerError
-from ..runs import Clock, Record
+from ..runs import Clock, Record, graced, watching
 from .restarts import run_restart
 from .schedules import schedule_for
 
@@ -91,9 +92,10 @@ class _DaskRelay:
         return self._event.is_set()
 
 
-def _task(model, k: int, state, settings, wall: tuple, schedule, relay):
+def _task(model, k: int, state, settings, wall: tuple, schedule, relay, may_skip: bool = False):
     """Restart ``k`` as a task (:func:`~decpomdp.solver.restarts.run_restart`), reporting
-    its records through ``relay``; None if stopped before it began, the
+    its records through ``relay``; None if stopped before it began (or, with
+    ``may_skip``, begun after the deadline), the
     :class:`~decpomdp.planners.PlannerError` if its planner failed.
 
     ``wall`` is the solve's clock as wall-clock times (:meth:`Clock.to_wall`),
@@ -102,6 +104,8 @@ def _task(model, k: int, state, settings, wall: tuple, schedule, relay):
     if relay.stop_requested():
         return None
     clock = Clock.from_wall(*wall)
+    if may_skip and clock.late():
+        return None
     rows: list = []
     last = [time.perf_counter()]
 
@@ -118,7 +122,9 @@ def _task(model, k: int, state, settings, wall: tuple, schedule, relay):
         return False
 
     try:
-        run = run_restart(model, k, state, settings, clock, callback=report, schedule=schedule)
+        # A stop reaches into a long E-step too (after the grace the iteration in progress gets).
+        with watching(stop=graced(relay.stop_requested, interval=relay.interval)):
+            run = run_restart(model, k, state, settings, clock, callback=report, schedule=schedule)
     except PlannerError as exc:
         run = exc
     relay.send(k, rows, True)
@@ -128,20 +134,26 @@ def _task(model, k: int, state, settings, wall: tuple, schedule, relay):
 class _LocalBackend:
     def __init__(self, workers: int):
         ctx = mp.get_context("spawn")  # no fork: the caller may run threads (progress bars, Dask)
+        self.workers = workers
         self.progress, self.stop_event = ctx.Queue(), ctx.Event()
         self.pool = cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_local,
                                            initargs=(self.progress, self.stop_event))
         self.relay = _LocalRelay()
         self.futures: list = []
 
-    def submit(self, *args):
-        f = self.pool.submit(_task, *args, self.relay)
+    def submit(self, *args, may_skip=False):
+        f = self.pool.submit(_task, *args, self.relay, may_skip)
         self.futures.append(f)
         return f
 
     def wait(self, pending, timeout: float) -> set:
         done, _ = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         return set(done)
+
+    def forget(self, done) -> None:
+        """Stop tracking finished futures (a long solve submits many)."""
+        if done:
+            self.futures = [f for f in self.futures if f not in done]
 
     def result(self, f):
         return None if f.cancelled() else f.result()
@@ -153,6 +165,11 @@ class _LocalBackend:
                 out.append(self.progress.get_nowait())
             except queue_module.Empty:
                 return out
+
+    @property
+    def slots(self) -> int:
+        """Restarts kept in flight: enough to keep every worker busy."""
+        return 2 * self.workers
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -182,13 +199,18 @@ class _DaskBackend:
         self.relay = _DaskRelay(self.queue.name, self.event.name)
         self.futures: list = []
 
-    def submit(self, model, k, *args):
+    def submit(self, model, k, *args, may_skip=False):
         # A distinct key per restart and solve: Dask must not merge two
         # restarts (or two solves) as one "pure" task.
-        f = self.client.submit(_task, model, k, *args, self.relay,
+        f = self.client.submit(_task, model, k, *args, self.relay, may_skip,
                                key=f"decpomdp-restart-{k}-{self.token}", pure=False)
         self.futures.append(f)
         return f
+
+    def forget(self, done) -> None:
+        """Stop tracking finished futures (a long solve submits many)."""
+        if done:
+            self.futures = [f for f in self.futures if f not in done]
 
     def wait(self, pending, timeout: float) -> set:
         deadline = time.monotonic() + timeout
@@ -203,6 +225,15 @@ class _DaskBackend:
 
     def drain(self) -> list:
         return list(self.queue.get(batch=True))
+
+    @property
+    def slots(self) -> int:
+        """Restarts kept in flight: twice the cluster's threads (at least 8)."""
+        try:
+            threads = sum(self.client.nthreads().values())
+        except Exception:  # a client that cannot say: a fixed window
+            threads = 4
+        return max(8, 2 * threads)
 
     def stop(self) -> None:
         # Tasks not yet started see the event first thing and return None.
@@ -267,15 +298,19 @@ def _sendable(schedule):
 
 
 def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=None, clock: Clock, callback=None,
-                 schedule=None) -> bool:
+                 schedule=None, have_result=None) -> bool:
     """Run restarts as parallel tasks; ``accept(k, run_result)`` files each result here.
+
+    Restarts are submitted as workers free up (a few ahead), never all at once,
+    and none is submitted after the deadline but the first: a time limit
+    without a number of restarts ends the solve at the limit.
 
     Parameters
     ----------
     model : DecPOMDP
-    jobs : list of (int, RunState or None)
+    jobs : iterable of (int, RunState or None)
         Restart indices, each with the state to continue from (None: start
-        from the restart's seed).
+        from the restart's seed); taken as they are submitted.
     settings : decpomdp.solver.Settings
     accept : callable
         ``accept(k, outcome)`` in this process for every restart's outcome, in
@@ -290,6 +325,9 @@ def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=N
         ``callback(k, record, None)`` for every record, in order per restart.
     schedule : optional
         The schedule of planners (default: the one ``settings.algorithm`` names).
+    have_result : callable, optional
+        Whether the solve has some result already (a resumed solve's finished
+        restarts): then even the first restart is skipped past the deadline.
 
     Returns
     -------
@@ -305,14 +343,19 @@ def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=N
     >>> r.value == dp.solve(m, nodes=2, restarts=2, max_iter=10).value
     True
     """
-    if not jobs:
+    jobs = iter(jobs)
+    head = list(itertools.islice(jobs, workers))
+    if not head:
         return False
+    if clock.late() and have_result is not None and have_result():
+        return False  # the time is up and there is a result: no restart begins
     if schedule is None:
         schedule = schedule_for(settings.algorithm)
     if scheduler is None:
         schedule = _sendable(schedule)
     wall = clock.to_wall()
-    backend = _DaskBackend(scheduler) if scheduler is not None else _LocalBackend(min(workers, len(jobs)))
+    backend = _DaskBackend(scheduler) if scheduler is not None else _LocalBackend(min(workers, len(head)))
+    queue = itertools.chain(head, jobs)
     finals: set = set()
     held: dict = {}  # restart -> (result, deadline): waits for its last progress batch
 
@@ -349,18 +392,38 @@ def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=N
                 held[futures[f]] = (run, time.monotonic() + FINAL_BATCH_TIMEOUT)
 
     interrupted = False
+    futures: dict = {}
+    pending: set = set()
+    submitted = [0, False]  # how many, and whether the jobs ran out (or the time did)
+
+    def top_up() -> None:
+        while not submitted[1] and len(pending) < backend.slots:
+            if submitted[0] and clock.late():
+                submitted[1] = True  # the first restart always runs, to have a result; none after the deadline
+                return
+            job = next(queue, None)
+            if job is None:
+                submitted[1] = True
+                return
+            k, state = job
+            f = backend.submit(model, k, state, settings, wall, schedule, may_skip=submitted[0] > 0)
+            futures[f] = k
+            pending.add(f)
+            submitted[0] += 1
+
     try:
-        futures = {}
-        for k, state in jobs:
-            futures[backend.submit(model, k, state, settings, wall, schedule)] = k
-        pending = set(futures)
+        top_up()
         try:
             while pending or held:
                 done = backend.wait(pending, 0.1) if pending else set()
-                pending -= done
+                pending.difference_update(done)
                 collect(done, futures)
+                for f in done:
+                    del futures[f]
+                backend.forget(done)
                 deliver()
                 file_held(force=False)
+                top_up()
                 if not pending and held:
                     time.sleep(0.01)
         except KeyboardInterrupt:
@@ -369,7 +432,7 @@ def run_restarts(model, jobs, settings, accept, *, workers: int = 1, scheduler=N
             deadline = time.monotonic() + STOP_TIMEOUT
             while pending and time.monotonic() < deadline:
                 done = backend.wait(pending, 0.1)
-                pending -= done
+                pending.difference_update(done)
                 collect(done, futures, stopping=True)
             # Progress of the stopped runs is best effort; their results are not.
             deliver()

@@ -27,6 +27,9 @@ class SolveResult:
         Where ``value`` is approximate: the Monte Carlo estimate of the
         policy's value (``Settings.episodes`` episodes, seeded by the solve's
         seed; ``decpomdp simulate --episodes N --seed S`` repeats it).
+    estimate_note : str or None
+        Why there is no estimate where the values are approximate (the time
+        limit passed, an interrupt).
     """
 
     policy: JointPolicy
@@ -37,6 +40,7 @@ class SolveResult:
     interrupted: bool = False
     exact: bool = True
     estimate: object = None
+    estimate_note: str | None = None
 
     @property
     def best(self) -> RunResult:

@@ -23,7 +23,15 @@ from .schedules import check_algorithm
 #: The restarts of a solve given a time limit and no number of restarts: as many as the time allows.
 TIME_LIMIT_RESTARTS = 10_000
 
+#: Settings a resumed solve may change: they decide nothing its restarts compute (the episodes
+#: of the final Monte Carlo estimate).
+RESUME_FREE = ("episodes",)
+
 _EM = EMOptions()
+
+#: The settings files of earlier versions may lack, and what they meant: before accelerated EM
+#: a solve ran plain EM alone; before the factored engine no value was simulated (nor clustered).
+_LEGACY = {"accelerate": "none", "algorithm": "em", "episodes": 0, "clusters": None}
 
 
 def check_nodes(nodes):
@@ -175,14 +183,16 @@ class Settings:
         unknown = sorted(set(doc) - set(cls.fields()))
         if unknown:
             raise SettingsError(f"unknown settings {unknown}; known: {list(cls.fields())}")
-        # Files written before accelerated EM existed ran plain EM alone (and
-        # before the factored engine, no value was simulated).
-        return cls(**{"accelerate": "none", "algorithm": "em", "episodes": 0, **doc})
+        missing = sorted(set(cls.fields()) - set(doc) - set(_LEGACY))
+        if missing:
+            raise SettingsError(f"missing settings {missing} (a file of this version names every setting but "
+                                f"{', '.join(_LEGACY)}, which older files may lack)")
+        return cls(**{**_LEGACY, **doc})
 
-    def differences(self, other: "Settings") -> list:
-        """``[(name, mine, other's)]`` for every setting that differs."""
+    def differences(self, other: "Settings", ignore=()) -> list:
+        """``[(name, mine, other's)]`` for every setting that differs (but those in ``ignore``)."""
         a, b = self.to_dict(), other.to_dict()
-        return [(k, a[k], b[k]) for k in a if a[k] != b[k]]
+        return [(k, a[k], b[k]) for k in a if a[k] != b[k] and k not in ignore]
 
 
 @dataclass(frozen=True)

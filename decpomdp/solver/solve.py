@@ -9,16 +9,86 @@ turn or as tasks of :mod:`decpomdp.solver.parallel`, whichever planner it is.
 
 from __future__ import annotations
 
+import warnings
+
+from ..controllers import random_policy
 from ..em import result_from_state
+from ..files import check_memory
 from ..inference import simulate
+from ..inference.plan import CostWarning
+from ..inference.simulation import check_simulation_memory
 from ..planners import PlannerError
-from ..runs import Clock, StopReason
-from .checkpoint import Checkpoint, Checkpointer, load_checkpoint
+from ..runs import Clock, StopReason, TimeUp, watching
+from .checkpoint import Checkpoint, CheckpointWarning, Checkpointer, load_checkpoint
 from .parallel import run_restarts
 from .restarts import run_restart
 from .results import SolveResult
 from .schedules import schedule_for
-from .settings import Execution, Settings
+from .settings import Execution, Settings, SettingsError
+
+#: Bytes a restart holds at least, besides its policy's tables: its result, a record, its seed.
+RESTART_BYTES = 4096
+
+#: Without a time limit, an E-step estimated to take longer than this many seconds is warned of.
+LONG_E_STEP = 600.0
+
+
+def _format_seconds(seconds: float) -> str:
+    """``seconds`` for people: ``'40 s'``, ``'20 min'``, ``'2.1 h'``.
+
+    Examples
+    --------
+    >>> _format_seconds(40), _format_seconds(1200), _format_seconds(7560)
+    ('40 s', '20 min', '2.1 h')
+    """
+    if seconds < 120:
+        return f"{seconds:.2g} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.2g} h"
+
+
+def check_solve(model, settings: Settings, seconds_left: float | None = None) -> None:
+    """What a solve can be refused for before any work: the restarts' bookkeeping and the final
+    estimate's episodes against the memory limit, and one E-step of the start's plan against the
+    time left (``seconds_left``; without one, an E-step estimated to take more than
+    :data:`LONG_E_STEP` seconds is warned of with a :class:`~decpomdp.inference.plan.CostWarning`).
+
+    Raises
+    ------
+    ResourceError
+        Too many restarts, or too many episodes where the values are approximate.
+    SettingsError
+        One E-step would take longer than the time left (nothing would be evaluated in time).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> check_solve(dp.models.dectiger(), Settings(restarts=10**12))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    decpomdp.files.ResourceError: 1,000,000,000,000 restarts (their results, ...) would need about ...; use fewer restarts, or a time limit without a number of restarts
+    """
+    start = random_policy(model, settings.nodes, seed=0)  # any policy of the start's structure
+    tables = sum(t.data.size for c in start.controllers for t in c.tables.values())
+    check_memory(settings.restarts * (8 * tables + RESTART_BYTES),
+                 f"{settings.restarts:,} restarts (their results, each with a policy of {tables:,} entries)",
+                 "use fewer restarts, or a time limit without a number of restarts")
+    how = settings.engines.plan(model, start)
+    if settings.episodes > 0 and not settings.engines.reported().plan(model, start).exact:
+        check_simulation_memory(model, start, settings.episodes)
+    seconds = how.e_step_seconds(model.discount if settings.discount is None else settings.discount)
+    if seconds is None:
+        return
+    what = (f"one E-step of the {how.name} engine on {model.name} ({how.interface:,} interface entries) would take "
+            f"at least about {_format_seconds(seconds)}")
+    if seconds_left is not None and seconds > seconds_left:
+        raise SettingsError(f"{what}, more than the {_format_seconds(seconds_left)} of the time limit: nothing would "
+                            "be evaluated in time; use fewer controller nodes, the plan's own engine (method "
+                            "'auto') or a longer time limit")
+    if seconds_left is None and seconds > LONG_E_STEP:
+        warnings.warn(f"{what}; a time limit stops the solve in time (with the best policy so far)", CostWarning,
+                      stacklevel=3)
 
 
 def solve(model, settings: Settings | None = None, *, callback=None, on_restart=None, workers: int = 1,
@@ -94,6 +164,7 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
         settings = Settings.build(time_limit if resume is None else None, **fields)
     else:
         settings = settings.replace(**fields)
+    _check_model(model)
     execution = Execution(workers, scheduler, checkpoint, checkpoint_every, time_limit)
     if settings.discount is not None:
         model = model.with_discount(settings.discount)
@@ -104,21 +175,34 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     cut: dict = {}
     failures: dict = {}
     elapsed = 0.0
+    limit = execution.time_limit
     if resume is not None:
         ck = resume if isinstance(resume, Checkpoint) else load_checkpoint(resume)
         ck.check(model, settings)
         ck.verify(model)
         finished, partial, elapsed = dict(ck.finished), dict(ck.partial), ck.elapsed
+        if limit is None:
+            limit = ck.time_limit  # the time limit is part of what a checkpoint resumes
+    # The time limit counts over the whole solve: a resumed one has ``elapsed`` of it behind it.
+    clock = Clock.started(None if limit is None else max(limit - elapsed, 0.0), elapsed)
+    check_solve(model, settings, None if limit is None else max(limit - elapsed, 0.0))
     writer = None
     if execution.checkpoint is not None:
         writer = (execution.checkpoint if isinstance(execution.checkpoint, Checkpointer)
                   else Checkpointer(execution.checkpoint, execution.checkpoint_every))
-    clock = Clock.started(execution.time_limit, elapsed)
     live: dict = {}
 
     def save():
-        if writer is not None:
-            writer.write(model, settings, finished, {**partial, **live}, clock.seconds())
+        nonlocal writer
+        if writer is None:
+            return
+        try:
+            writer.write(model, settings, finished, {**partial, **live}, clock.seconds(), clock.limit)
+        except (OSError, ValueError) as exc:
+            # A full disk, a path gone bad: the solve goes on, and its result still reaches its caller.
+            warnings.warn(f"checkpoint {writer.path} not written ({exc}); the solve goes on without checkpoints",
+                          CheckpointWarning, stacklevel=2)
+            writer = None
 
     interrupted = False
 
@@ -143,11 +227,12 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
         interrupted = interrupted or run.interrupted
         return interrupted
 
-    todo = [k for k in range(settings.restarts) if k not in finished]
+    todo = (k for k in range(settings.restarts) if k not in finished)  # lazily: there may be many
     try:
         if execution.parallel:
-            if run_restarts(model, [(k, partial.get(k)) for k in todo], settings, accept, workers=execution.workers,
-                            scheduler=execution.scheduler, clock=clock, callback=callback, schedule=schedule):
+            if run_restarts(model, ((k, partial.get(k)) for k in todo), settings, accept,
+                            workers=execution.workers, scheduler=execution.scheduler, clock=clock, callback=callback,
+                            schedule=schedule, have_result=lambda: bool(finished or cut or failures)):
                 interrupted = True
         else:
             for k in todo:
@@ -183,7 +268,7 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
                                         planner=name)
     if not runs and not failures:
         raise KeyboardInterrupt("interrupted before any policy was evaluated")
-    result = _result(model, settings, runs, interrupted) if runs else None
+    result = _result(model, settings, runs, interrupted, clock) if runs else None
     if not interrupted:
         save()
     if failures:
@@ -191,20 +276,32 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     return result
 
 
-def _result(model, settings, runs: dict, interrupted: bool) -> SolveResult:
-    """The best of ``runs``, with a Monte Carlo estimate where its value is approximate."""
+def _result(model, settings, runs: dict, interrupted: bool, clock: Clock) -> SolveResult:
+    """The best of ``runs``, with a Monte Carlo estimate where its value is approximate (within the
+    time limit: an estimate the deadline cuts is left out, and ``estimate_note`` says why)."""
     ordered = [runs[k] for k in sorted(runs)]
     best = max(ordered, key=lambda r: r.value)
-    exact, estimate = True, None
+    exact, estimate, note = True, None, None
     if settings.episodes > 0 or not interrupted:
         exact = settings.engines.reported().plan(model, best.policy).exact  # the engine of the reported values
         if not exact and settings.episodes > 0 and not interrupted:
             try:
-                estimate = simulate(model, best.policy, episodes=settings.episodes, seed=settings.seed)
+                with watching(clock):
+                    estimate = simulate(model, best.policy, episodes=settings.episodes, seed=settings.seed)
             except KeyboardInterrupt:  # the policy and its value stand; only the estimate is missing
                 interrupted = True
+                note = "not simulated: interrupted"
+            except TimeUp:
+                note = "not simulated: the time limit passed"
     return SolveResult(policy=best.policy, value=best.value, likelihood=best.likelihood, history=best.history,
-                       runs=ordered, interrupted=interrupted, exact=exact, estimate=estimate)
+                       runs=ordered, interrupted=interrupted, exact=exact, estimate=estimate, estimate_note=note)
+
+
+def _check_model(model) -> None:
+    """A :class:`TypeError` unless ``model`` is a model (a spec names one: ``dp.models.get``)."""
+    if not hasattr(model, "agents") or not hasattr(model, "with_discount"):
+        hint = f" (dp.models.get({model!r}) gives the model it names)" if isinstance(model, str) else ""
+        raise TypeError(f"solve: model must be a DecPOMDP, got {type(model).__name__}{hint}")
 
 
 def _failed(failures: dict, result, restarts: int) -> PlannerError:

@@ -192,6 +192,12 @@ class Engine:
         """The state of a new run (``None`` for stateless engines)."""
         return None
 
+    def e_step_seconds(self, gamma: float) -> float | None:
+        """A lower bound on the seconds of one E-step at discount ``gamma``, from its planned
+        contractions (:func:`work_seconds`); None: not estimated, for engines whose E-steps stay
+        cheap where the plan takes them."""
+        return None
+
     def restore(self, doc):
         """A state back from its ``to_dict()`` (a state object is returned as is)."""
         return doc
@@ -208,6 +214,27 @@ class Engine:
         """The reward groups this engine runs apart, each a :class:`GroupPlan`
         (the decomposed engine's; empty for the others)."""
         return ()
+
+
+#: Index-space entries per second of planned contractions, a fast machine's rate: the E-step
+#: estimates are lower bounds, so that only a computation that cannot fit is refused.
+ENTRIES_PER_SECOND = 1e9
+#: Floating-point operations per second of a dense LU factorisation (BLAS), likewise.
+FLOPS = 2e10
+#: Seconds of one contraction call besides its entries (Python and numpy overhead), likewise.
+CALL_SECONDS = 1e-5
+
+
+def work_seconds(entries=0, calls=0, flops=0) -> float:
+    """A lower bound on the seconds of ``calls`` planned contractions over ``entries`` index-space
+    entries and ``flops`` operations of dense linear algebra.
+
+    Examples
+    --------
+    >>> work_seconds(entries=ENTRIES_PER_SECOND, calls=0) == 1.0
+    True
+    """
+    return entries / ENTRIES_PER_SECOND + calls * CALL_SECONDS + flops / FLOPS
 
 
 def register(cls):

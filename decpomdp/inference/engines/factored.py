@@ -18,7 +18,7 @@ from ...files import check_memory
 from ...models.cache import per_model
 from ..clusters import check_clusters, default_clusters
 from ..factored_messages import FORWARD_TOL, FactoredNetwork
-from .base import Assessment, Engine, EStep, agent_counts, interface_sizes, register
+from .base import Assessment, Engine, EStep, agent_counts, interface_sizes, register, work_seconds
 
 #: The exact engines' bound: from this many interface entries (joint states x
 #: joint nodes: 512 KiB per message, and the exact engines hold tens of
@@ -127,6 +127,14 @@ class FactoredEngine(Engine):
     def value(self, policy, scale) -> float:
         """The approximate ``V(b0)``: Theorem 1's value of the forward likelihood under ``scale``."""
         return scale.value(self.network.likelihood(self.network.tables(policy), scale.span, scale.gamma))
+
+    def e_step_seconds(self, gamma: float) -> float:
+        """The forward series' steps (at most the tail rule's at ``gamma``), each a cluster update
+        and the expected rewards, then as many reverse-mode steps (about three times each)."""
+        net = self.network
+        parts = list(net.forward) + list(net.expect)
+        steps = forward_steps(gamma if 0.0 < gamma < 1.0 else 0.99)
+        return work_seconds(4 * steps * sum(p.cost for p in parts), 2 * steps * len(parts))
 
     def sizes(self) -> dict:
         net = self.network

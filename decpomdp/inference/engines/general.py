@@ -15,9 +15,9 @@ from ...files import check_memory
 from ..counts import CountPlans
 from ..gains import NetworkGains
 from ..linear import VALUE_TOL, DenseSystem, DiscountedSystem
-from ..messages import linear_messages, series_messages
+from ..messages import linear_messages, series_messages, series_steps
 from ..policy_network import compile_network
-from .base import Assessment, Engine, EStep, ValueFunction, agent_counts, interface_sizes, register
+from .base import Assessment, Engine, EStep, ValueFunction, agent_counts, interface_sizes, register, work_seconds
 
 #: Interfaces up to this many (state, joint node) entries are solved as dense
 #: systems by the automatic choice; larger ones propagate messages.
@@ -126,6 +126,12 @@ class DenseEngine(Engine):
     def sizes(self) -> dict:
         return {"interface": self.network.size}
 
+    def e_step_seconds(self, gamma: float) -> float:
+        """The LU factorisation of the chain's matrix, its assembly and the counts' gradient (about
+        three contractions)."""
+        n = self.network.size
+        return work_seconds(self.network.transition_matrix.cost + 3 * self.counts.transition.cost, 4, 2 * n ** 3 / 3)
+
 
 class SeriesEngine(DenseEngine):
     """The joint chain never formed: messages propagated step by step with the
@@ -155,6 +161,14 @@ class SeriesEngine(DenseEngine):
         net = self.network
         largest = max(net.backup.largest, net.forward.largest, self.counts.transition.largest)
         return 16 * net.size + 4 * largest
+
+    def e_step_seconds(self, gamma: float) -> float:
+        """The series' steps (one forward and one backward message each, as many as its tail rule
+        needs at ``gamma``) and the counts' gradient."""
+        steps = series_steps(gamma, self.tol)
+        net = self.network
+        return work_seconds(steps * (net.forward.cost + net.backup.cost) + 3 * self.counts.transition.cost,
+                            2 * steps + 1)
 
     def messages(self, policy, scale):
         net = self.network

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...files import check_memory
+from ...files import atomic_output, check_memory, check_output
 from ..flat import joint_tables
 from .dpomdp_names import PREFIXES, labels_comment, strict_names
 
@@ -116,6 +116,7 @@ def save_dpomdp(model, path, memory_limit=None) -> None:
     True
     """
     path = Path(path)
+    check_output(path, "model file")  # before the tables are built
     S = model.n_states
     JA = math.prod(a.action.size for a in model.agents)
     JO = math.prod(a.observation.size for a in model.agents)
@@ -165,8 +166,9 @@ def save_dpomdp(model, path, memory_limit=None) -> None:
     for s, j in zip(*np.nonzero(keep)):
         lines.append(f"R: {ja_text[j]} : {s} : * : * : {values[s][j]!r}")
     text = "\n".join(lines) + "\n"
-    if path.name.lower().endswith(".gz"):
-        with gzip.open(path, "wt", encoding="utf-8") as handle:
-            handle.write(text)
-    else:
-        path.write_text(text, encoding="utf-8")
+    with atomic_output(path, "model file") as tmp:
+        if path.name.lower().endswith(".gz"):
+            with gzip.open(tmp, "wt", encoding="utf-8") as handle:
+                handle.write(text)
+        else:
+            tmp.write_text(text, encoding="utf-8")
