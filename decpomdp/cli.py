@@ -31,7 +31,7 @@ from .controllers import JointPolicy, PolicyError, random_policy
 from .controllers.joint import file_notes
 from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot, DBN_SIZE
 from .em import ACCELERATORS
-from .files import atomic_write, check_output
+from .files import atomic_write, check_output, format_bytes, memory_limit
 from .inference import METHODS, evaluate, plan, simulate
 from .inference.clusters import parse_clusters
 from .models import registry as models
@@ -712,6 +712,19 @@ def _discard_stdout() -> None:
         pass  # not a real file descriptor (captured output): nothing to protect
 
 
+def _out_of_memory(exc) -> str:
+    """What to do when the system refused memory that no estimate refused first."""
+    try:
+        bound, source = memory_limit()
+    except ValueError:
+        bound, source = None, "an unreadable DECPOMDP_MEMORY_LIMIT"
+    limit = "no limit" if bound is None else f"{format_bytes(bound)}, {source}"
+    return (f"out of memory{f' ({exc})' if str(exc) else ''}: the system has less memory free than the memory limit "
+            f"lets the estimates use ({limit}); set DECPOMDP_MEMORY_LIMIT to what is free (e.g. 2G) and every "
+            "estimated allocation is refused at once, with its size; if that limit is already below what is free, "
+            "this allocation had no estimate: please report it")
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -728,8 +741,7 @@ def main(argv=None) -> int:
             print(f"decpomdp {args.command}: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED
         except MemoryError as exc:
-            print(f"decpomdp {args.command}: error: out of memory ({exc or 'no details'}); lower "
-                  f"DECPOMDP_MEMORY_LIMIT so that estimates refuse such work before it starts", file=sys.stderr)
+            print(f"decpomdp {args.command}: error: {_out_of_memory(exc)}", file=sys.stderr)
             return EXIT_INPUT
         except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
             message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc

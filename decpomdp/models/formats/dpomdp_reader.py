@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import difflib
 import gzip
+import io
 import math
 import re
 from pathlib import Path
@@ -61,7 +62,7 @@ from pathlib import Path
 import numpy as np
 
 from ...dbn import Factor, Variable
-from ...files import check_memory
+from ...files import check_memory, read_input
 from ..flat import make_agents
 from ..model import DecPOMDP
 from .dpomdp_names import IDENTIFIER, LABELS_COMMENT, RESERVED, read_labels_comment, restore
@@ -160,10 +161,12 @@ def _read_text(path: Path, memory_limit=None) -> str:
     def reserve(size):
         check_memory(TEXT_BYTES * size, f"{path}: reading {size} bytes of text", _TOO_LARGE, limit=memory_limit)
 
+    # Any file (a device, a FIFO too) is read within the memory limit, then its text.
+    raw = read_input(path, "model file", TEXT_BYTES, _TOO_LARGE, memory_limit)
     try:
         if path.name.lower().endswith(".gz"):
             chunks, total = [], 0
-            with gzip.open(path, "rb") as handle:
+            with gzip.GzipFile(fileobj=io.BytesIO(raw), mode="rb") as handle:
                 while True:  # in pieces: a small .gz file may hold a huge text
                     chunk = handle.read(2**24)
                     if not chunk:
@@ -173,17 +176,18 @@ def _read_text(path: Path, memory_limit=None) -> str:
                     chunks.append(chunk)
             data = b"".join(chunks)
         else:
-            reserve(path.stat().st_size)
-            data = path.read_bytes()
+            data = raw
     except (gzip.BadGzipFile, EOFError) as exc:
         raise DpomdpParseError(path, None, f"not a readable gzip file ({exc})") from None
     if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte order mark
         data = data[3:]
     try:
-        return data.decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError:
         # Old files carry Latin-1 comments; decoding byte-per-character never fails.
-        return data.decode("latin-1")
+        text = data.decode("latin-1")
+    # Line ends of any system: LF, CR LF, and the CR alone of old Macs.
+    return text.replace("\r\n", "\n").replace("\r", "\n") if "\r" in text else text
 
 
 class _Parser:

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...files import check_memory
+from ...files import check_memory, read_input
 
 #: Section keywords, in the order SDM'Studio tests them (substring test).
 KEYWORDS = (
@@ -145,8 +145,7 @@ class _Lines:
     def __init__(self, path: Path, memory_limit=None):
         self.path = Path(path)
         self.memory_limit = memory_limit
-        self.reserve(None, f"reading {self.path.stat().st_size} bytes of text", TEXT_BYTES * self.path.stat().st_size)
-        raw = self.path.read_bytes()
+        raw = read_input(self.path, "model file", TEXT_BYTES, _TOO_LARGE, memory_limit)
         try:
             text = raw.decode("utf-8")
         except UnicodeDecodeError:
