@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..controllers import FSC, JointPolicy, Mealy, periodic_from_choices
+from ..controllers import FSC, JointPolicy, Mealy, periodic_fsc, periodic_from_choices
 from ..inference import reward_scale
 from ..runs import Record, RunResult, StopReason
 from .em_starts import ImprovePlanner, em_run
@@ -69,6 +69,10 @@ class PeriodicPlanner:
     """An MBDP periodic start of ``layers`` layers of ``W + extra`` nodes, with EM and sweeps where
     they are cheap (see the module notes).
 
+    With ``start="random"`` the start is instead a random periodic controller of that shape,
+    drawn from the restart's generator (:func:`decpomdp.controllers.periodic_fsc`), then EM and
+    sweeps: the pipeline's later rounds take it, so that no restart repeats another.
+
     Examples
     --------
     >>> import decpomdp as dp
@@ -81,6 +85,7 @@ class PeriodicPlanner:
 
     layers: int = 3
     extra: int = 0
+    start: str = "mbdp"
     name = "periodic"
 
     def width(self, context) -> int:
@@ -92,6 +97,8 @@ class PeriodicPlanner:
     def __call__(self, context) -> RunResult:
         model = context.model
         width = self.width(context)
+        if self.start == "random":
+            return self._random_start(context, width)
         try:
             search = mbdp_search(model, self.layers, width, seed=context.rng, discount=context.discount,
                                  rounds=PERIODIC_ROUNDS, clock=context.clock)
@@ -114,6 +121,23 @@ class PeriodicPlanner:
                          likelihood=run.likelihood if kept else first.likelihood, history=history,
                          converged=run.converged, stopped=run.stopped, interrupted=run.interrupted and kept,
                          seed=context.seed, restart=context.restart, planner=self.name, state=run.state)
+
+    def _random_start(self, context, width: int) -> RunResult:
+        """EM from a random periodic controller of this shape, then sweeps (``improve`` where EM on
+        it is not cheap)."""
+        model = context.model
+        nodes = self.layers * width
+        if interface_entries(model, [nodes] * model.n_agents) > CHEAP:
+            return ImprovePlanner()(context.fresh())
+        start = None
+        if context.state is None:
+            start = JointPolicy([periodic_fsc(self.layers, width, a.action.size, a.observation.size, context.rng)
+                                 for a in model.agents])
+        run = em_run(context, start)
+        if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
+            run = improve_run(context, run)
+        run.planner = self.name
+        return run
 
     def _as_found(self, context, search, scale) -> RunResult:
         """The MBDP controller as the result: its value the search's periodic evaluation (iterated to

@@ -6,7 +6,11 @@ restart (:class:`~decpomdp.solver.schedules.Every`).  The one built-in schedule,
 default), gives restart ``k`` the planner ``SCHEDULE[k % len(SCHEDULE)]``
 (:data:`SCHEDULE_MANY` above two agents); each planner draws from restart
 ``k``'s seed, so a restart's result depends only on the settings and ``k``,
-wherever it runs:
+wherever it runs.  The schedule's first round runs the starts below; later
+rounds (``k >= 8``) replace those that would repeat the first round's
+result (the MBDP search and the open-loop start do not depend on the seed
+on every model) by starts drawn from restart ``k``'s own seed
+(:func:`redrawn`):
 
 * ``improve``: EM's restart ``k`` (the same random Moore FSC as
   ``algorithm="em"``) with rounding and sweeps; restart 0 is always this
@@ -23,6 +27,7 @@ same way for every planner.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from ..em.options import SettingsError
@@ -59,6 +64,23 @@ class Every:
         return self.name, self.planner
 
 
+def redrawn(planner):
+    """The planner of a later round of the pipeline in place of ``planner``: a periodic start from a
+    random periodic controller instead of the MBDP search, EM with sweeps from a random Moore FSC
+    instead of the open-loop start; the others (random starts already) as they are.
+
+    Examples
+    --------
+    >>> redrawn(PeriodicPlanner(3, 1)), redrawn(OpenLoopPlanner()).name
+    (PeriodicPlanner(layers=3, extra=1, start='random'), 'improve')
+    """
+    if isinstance(planner, PeriodicPlanner):
+        return dataclasses.replace(planner, start="random")
+    if isinstance(planner, OpenLoopPlanner):
+        return _IMPROVE
+    return planner
+
+
 class Pipeline:
     """The default schedule (see the module notes).
 
@@ -68,6 +90,8 @@ class Pipeline:
     >>> m, s = dp.models.dectiger(), dp.Settings()
     >>> [Pipeline().planner_for(m, s, k)[0] for k in range(4)]
     ['improve', 'periodic', 'mealy', 'periodic']
+    >>> Pipeline().planner_for(m, s, 9)[1]  # restart 1's start, drawn from restart 9's seed
+    PeriodicPlanner(layers=3, extra=0, start='random')
     """
 
     name = "pipeline"
@@ -79,6 +103,8 @@ class Pipeline:
             sizes = [planner.nodes * (a.observation.size + 1) for a in model.agents]
             if interface_entries(model, sizes) > CHEAP:
                 planner = FALLBACK
+        if k >= len(schedule):  # a later round: no start that would repeat the first round's
+            planner = redrawn(planner)
         return planner.name, planner
 
     def __reduce__(self):
