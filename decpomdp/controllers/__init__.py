@@ -11,7 +11,7 @@ builds periodic FSCs (layers of nodes, each moving to the next layer).
 from .controller import ACTION, OBSERVATION, Controller, PolicyError, node_variable_name
 from .fsc import FSC
 from .mealy import Mealy
-from .joint import FORMAT, BoundPolicy, JointPolicy, random_policy
+from .joint import FORMAT, BoundPolicy, JointPolicy, check_policy, check_sizes, generator, random_policy
 from .periodic import check_periodic, layer_of, periodic_from_choices, periodic_fsc, periodic_mask
 
 __all__ = [

@@ -37,6 +37,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..files import atomic_write, check_memory, dumps, read_json
+from ..models import check_model
 from .controller import Controller, PolicyError
 from .fsc import FSC
 from .mealy import Mealy
@@ -426,6 +427,64 @@ def file_notes(doc: Mapping, model, source: str = "policy") -> dict:
     return {"model": message, "discount": discount if discount is not None and discount != model.discount else None}
 
 
+def check_policy(policy, who: str) -> "JointPolicy":
+    """``policy`` if it is a :class:`JointPolicy`, else a :class:`TypeError` saying what ``who`` (a
+    function's name) was given and where a policy comes from.
+
+    Examples
+    --------
+    >>> check_policy(None, "evaluate")
+    Traceback (most recent call last):
+    ...
+    TypeError: evaluate: policy must be a JointPolicy (dp.random_policy, dp.JointPolicy.load, dp.solve(...).policy), got NoneType
+    """
+    if isinstance(policy, JointPolicy):
+        return policy
+    raise TypeError(f"{who}: policy must be a JointPolicy (dp.random_policy, dp.JointPolicy.load, "
+                    f"dp.solve(...).policy), got {type(policy).__name__}")
+
+
+def check_sizes(nodes, agents: int) -> list:
+    """Controller sizes, one per agent, from ``nodes`` (one size for all, or one per agent): each an
+    integer >= 1, else a :class:`PolicyError` naming what is wrong.
+
+    Examples
+    --------
+    >>> check_sizes(3, 2), check_sizes([2, 3], 2)
+    ([3, 3], [2, 3])
+    >>> check_sizes(2.5, 2)
+    Traceback (most recent call last):
+    ...
+    decpomdp.controllers.controller.PolicyError: nodes must be an integer >= 1 (or one per agent), got 2.5
+    """
+    sizes = list(nodes) if isinstance(nodes, (list, tuple, np.ndarray)) else [nodes] * agents
+    for n in sizes:
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or n < 1:
+            raise PolicyError(f"nodes must be an integer >= 1 (or one per agent), got {n!r}")
+    if len(sizes) != agents:
+        raise PolicyError(f"{len(sizes)} controller sizes for {agents} agents")
+    return [int(n) for n in sizes]
+
+
+def generator(seed, who: str = "seed") -> np.random.Generator:
+    """A numpy generator from ``seed``: None (fresh entropy), an integer >= 0, a
+    :class:`numpy.random.SeedSequence` or a generator (used as it is); else a :class:`ValueError`.
+
+    Examples
+    --------
+    >>> generator(-1)
+    Traceback (most recent call last):
+    ...
+    ValueError: seed must be None, an integer >= 0, a SeedSequence or a numpy Generator, got -1
+    """
+    if isinstance(seed, np.random.Generator):
+        return seed
+    integral = isinstance(seed, numbers.Integral) and not isinstance(seed, (bool, np.bool_))
+    if seed is None or (integral and seed >= 0) or isinstance(seed, np.random.SeedSequence):
+        return np.random.default_rng(seed)
+    raise ValueError(f"{who} must be None, an integer >= 0, a SeedSequence or a numpy Generator, got {seed!r}")
+
+
 def random_policy(model, nodes=2, seed=None, kind: str = "moore") -> JointPolicy:
     """A random controller per agent (uniform entries, normalised rows) from a numpy Generator seed.
 
@@ -448,12 +507,11 @@ def random_policy(model, nodes=2, seed=None, kind: str = "moore") -> JointPolicy
     >>> [type(c).__name__ for c in dp.random_policy(dp.models.dectiger(), 2, seed=1, kind="mealy").controllers]
     ['Mealy', 'Mealy']
     """
+    check_model(model, "random_policy")
     if not isinstance(kind, str) or kind not in AGENT_TYPES:
         raise PolicyError(f"controller kind must be {' or '.join(repr(k) for k in AGENT_TYPES)}, not {kind!r}")
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    sizes = [nodes] * model.n_agents if np.isscalar(nodes) else list(nodes)
-    if len(sizes) != model.n_agents:
-        raise PolicyError(f"{len(sizes)} controller sizes for {model.n_agents} agents")
+    rng = generator(seed)
+    sizes = check_sizes(nodes, model.n_agents)
 
     def tables(n, a):  # nu, pi and lam (Mealy: O + 1 rows of pi and lam per node)
         n, A, O = int(n), a.action.size, a.observation.size

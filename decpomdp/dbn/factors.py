@@ -9,12 +9,15 @@ has no children and may hold any finite real numbers.
 
 from __future__ import annotations
 
+import math
+import numbers
 from typing import Iterable, Mapping
 
 import numpy as np
 import opt_einsum as oe
 
 from .variables import Variable, base_name
+from ..files import check_memory
 from ..lazy import lazy_module
 
 nx = lazy_module("networkx")
@@ -75,6 +78,10 @@ class Factor:
         tol: float = SUM_TOLERANCE,
     ):
         inds = tuple(inds)
+        bad = [i for i in inds + tuple(children or ()) if not isinstance(i, str)]
+        if bad:
+            raise FactorError(f"factor {name or '?'}: index names must be strings, got {bad[0]!r} "
+                              f"({type(bad[0]).__name__})")
         self.inds = inds
         self.children = None if children is None else tuple(children)
         self.domains = dict(domains) if domains else {}
@@ -85,10 +92,16 @@ class Factor:
             missing = [c for c in self.children if c not in inds]
             if missing:
                 raise FactorError(f"factor {self.name}: children {missing} are not among its indices {inds}")
+        shape = getattr(data, "shape", None)
+        if isinstance(shape, tuple):  # an array, maybe a broadcast view of far fewer numbers: its copy
+            check_memory(8 * math.prod(int(n) for n in shape), f"factor {self.name}: a table of shape {shape}",
+                         "use a smaller table (or a factor over fewer variables)")
         try:
             # C order always: a table's memory layout decides numpy's and BLAS's
             # summation order, so a pickled copy (sent to a worker) must not differ.
             array = np.array(data, dtype=float, order="C")
+        except OverflowError:
+            raise FactorError(f"factor {self.name}: table holds a number too large for a float") from None
         except (TypeError, ValueError) as exc:
             raise FactorError(f"factor {self.name}: table is not a numeric array ({exc})") from None
         if array.ndim != len(inds):
@@ -259,7 +272,10 @@ class Factor:
             if not children:
                 raise FactorError(f"factor {self.name}: summing out {list(inds)} would leave no child")
         kept = [i for i in self.inds if i not in inds]
-        return Factor.unchecked(self.data.sum(axis=axes), kept, children, name, self.domains)
+        with np.errstate(over="ignore"):
+            data = self.data.sum(axis=axes)
+        _finite(data, f"factor {self.name}: summing out {list(inds)}")
+        return Factor.unchecked(data, kept, children, name, self.domains)
 
     def restrict(self, assignment: Mapping[str, int], name: str | None = None) -> "Factor":
         """Fix some indices to values (integers or labels) and drop their axes.
@@ -282,6 +298,10 @@ class Factor:
         for ind, axis in zip(assignment, axes):
             value = assignment[ind]
             var = self.domains.get(base_name(ind))
+            integral = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+            if not integral and not (isinstance(value, str) and var is not None):
+                kind = "an integer or one of its labels" if var is not None else "an integer"
+                raise FactorError(f"factor {self.name}: value {value!r} of {ind!r} is not {kind}")
             index = var.index(value) if var is not None else int(value)
             if not 0 <= index < self.data.shape[axis]:
                 raise FactorError(f"factor {self.name}: value {value!r} of {ind!r} out of range "
@@ -341,6 +361,9 @@ class Factor:
                     raise FactorError(f"product of {', '.join(g.name for g in factors)}: index {ind!r} has length "
                                       f"{sizes[ind]} in one factor and {n} in {f.name}")
         inds = tuple(dict.fromkeys(i for f in factors for i in f.inds))
+        check_memory(8 * math.prod(sizes[i] for i in inds), f"the product of {', '.join(f.name for f in factors)} "
+                     f"(over {len(inds)} indices: {' x '.join(str(sizes[i]) for i in inds)})",
+                     "multiply factors over fewer variables")
         children = None
         if all(f.children is not None for f in factors):
             children = tuple(c for f in factors for c in f.children)
@@ -350,7 +373,9 @@ class Factor:
         symbols = {i: oe.get_symbol(k) for k, i in enumerate(inds)}
         equation = ",".join("".join(symbols[i] for i in f.inds) for f in factors) + "->" + "".join(
             symbols[i] for i in inds)
-        data = oe.contract(equation, *[f.data for f in factors], optimize="greedy")
+        with np.errstate(over="ignore"):
+            data = oe.contract(equation, *[f.data for f in factors], optimize="greedy")
+        _finite(data, f"the product of {', '.join(f.name for f in factors)}")
         domains = {}
         for f in factors:
             domains.update(f.domains)
@@ -371,6 +396,12 @@ class Factor:
 
     def __repr__(self) -> str:
         return f"Factor({self.name}, inds={self.inds}, shape={self.shape})"
+
+
+def _finite(data, what: str) -> None:
+    """A :class:`FactorError` where ``data`` holds what is not a finite number (an overflow)."""
+    if not np.all(np.isfinite(data)):
+        raise FactorError(f"{what} overflows: entries beyond the largest float")
 
 
 def align(array: np.ndarray, inds, target) -> np.ndarray:

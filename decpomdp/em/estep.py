@@ -10,8 +10,10 @@ the caller carries along.
 
 from __future__ import annotations
 
+from ..controllers import check_policy
 from ..inference import EStep, reward_scale
 from ..inference.plan import EngineChoice
+from ..models import check_model
 
 
 def e_step(model, policy, discount=None, method: str = "auto", state=None, clusters=None) -> EStep:
@@ -45,5 +47,7 @@ def e_step(model, policy, discount=None, method: str = "auto", state=None, clust
     >>> abs(e.value - dp.evaluate(m, pol)) < 1e-9, sorted(e.counts[0])
     (True, ['lam', 'nu', 'pi'])
     """
+    check_model(model, "e_step")
+    check_policy(policy, "e_step")
     engine = EngineChoice(method, clusters).plan(model, policy).engine
     return engine.e_step(policy, reward_scale(model, discount), state)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ..controllers import check_policy
+from ..models import check_model
 from .engines import ValueFunction
 from .plan import plan, table_plan
 from .scale import reward_scale
@@ -65,4 +67,6 @@ def evaluate(model, policy, discount=None, method: str = "auto", clusters=None) 
     ...
     decpomdp.inference.engines.base.EngineError: unknown method 'typo'; valid: 'auto', 'decomposed', 'factored', 'sparse', 'dense', 'series'
     """
+    check_model(model, "evaluate")
+    check_policy(policy, "evaluate")
     return plan(model, policy, method, clusters).engine.value(policy, reward_scale(model, discount))

@@ -23,7 +23,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..controllers import check_policy
 from ..files import ResourceError
+from ..models import check_model
 from ..models.cache import per_model
 from .clusters import check_clusters
 from .engines import ENGINES, EngineError, PlanFacts, interface_sizes
@@ -251,6 +253,8 @@ def plan(model, policy, method: str = "auto", clusters=None) -> Plan:
     >>> p.name, p.interface
     ('series', 8)
     """
+    check_model(model, "plan")
+    check_policy(policy, "plan")
     check_method(method)
     if clusters is not None:  # wrong names fail here, whichever engine is chosen
         check_clusters(model, policy, clusters)
@@ -273,6 +277,8 @@ def table_plan(model, policy, method: str = "auto") -> Plan:
     >>> table_plan(m, dp.random_policy(m, nodes=2, seed=0)).name
     'dense'
     """
+    check_model(model, "value_function")
+    check_policy(policy, "value_function")
     if method != "auto" and method not in TABLE_ORDER:
         valid = [repr(m) for m in ("auto",) + TABLE_ORDER]
         raise EngineError(f"value_function needs a table over the whole interface: method "

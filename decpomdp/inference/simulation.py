@@ -9,7 +9,9 @@ import numbers
 
 import numpy as np
 
+from ..controllers import check_policy, generator
 from ..dbn import next_name
+from ..models import check_model
 from ..files import check_memory
 from ..runs import poll
 from .scale import EvaluationError
@@ -119,6 +121,8 @@ def simulate(model, policy, episodes: int = 10000, horizon: int | None = None, s
     >>> round(r.mean, 6), r.horizon
     (-19.998119, 88)
     """
+    check_model(model, "simulate")
+    check_policy(policy, "simulate")
     for name, value in (("episodes", episodes), ("horizon", horizon)):
         if value is None and name == "horizon":
             continue
@@ -134,7 +138,10 @@ def simulate(model, policy, episodes: int = 10000, horizon: int | None = None, s
                                   "discount below 1")
         horizon = max(1, int(math.ceil(math.log(1e-4) / math.log(gamma))))
     episodes, horizon = int(episodes), int(horizon)
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    try:
+        rng = generator(seed)
+    except ValueError as exc:
+        raise EvaluationError(str(exc)) from None
     bound = policy.bind(model)
     check_simulation_memory(model, policy, episodes)
     prior = [(_sampler(f)) for f in sampling_order(list(model.initial) + list(bound.prior), [])]

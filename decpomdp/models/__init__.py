@@ -21,7 +21,7 @@ from .builtins import (broadcast_channel, dectiger, firefighting, layout, meetin
 from .flat import from_joint_tables, joint_tables, make_agents
 from .formats import DpomdpParseError, NdpomdpParseError, NdpomdpWarning, load_dpomdp, load_ndpomdp, save_dpomdp
 from .io import load, save
-from .model import Agent, DecPOMDP, ModelError
+from .model import Agent, DecPOMDP, ModelError, check_model
 from .registry import BUILTINS, Builtin, get, names
 
 __all__ = [

@@ -20,6 +20,28 @@ class ModelError(ValueError):
     """A model is inconsistent; the message names the factor or variable."""
 
 
+def check_model(model, who: str) -> "DecPOMDP":
+    """``model`` if it is a :class:`DecPOMDP`, else a :class:`TypeError` saying what ``who`` (a
+    function's name) was given and where a model comes from.
+
+    Examples
+    --------
+    >>> check_model("dectiger", "solve")
+    Traceback (most recent call last):
+    ...
+    TypeError: solve: model must be a DecPOMDP, got str 'dectiger' (dp.models.get('dectiger') gives the model it names)
+    """
+    if isinstance(model, DecPOMDP):
+        return model
+    hint = f" (dp.models.get({model!r}) gives the model it names)" if isinstance(model, str) else ""
+    raise TypeError(f"{who}: model must be a DecPOMDP, got {type(model).__name__} {_short(model)}{hint}")
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 @dataclass(frozen=True)
 class Agent:
     """One agent: its name, its action variable and its observation variable.

@@ -50,7 +50,7 @@ def check_nodes(nodes):
         if len(nodes) == 0:
             raise SettingsError("nodes: an empty list of controller sizes")
         return tuple(check_int("nodes", n, 1) for n in nodes)
-    return check_int("nodes", nodes, 1)
+    return check_int("nodes", nodes, 1)  # the agents' count is checked with the model (check_sizes)
 
 
 @dataclass(frozen=True)

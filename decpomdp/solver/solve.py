@@ -14,6 +14,7 @@ import warnings
 from ..controllers import random_policy
 from ..em import result_from_state
 from ..files import check_memory
+from ..models import check_model
 from ..inference import simulate
 from ..inference.plan import CostWarning
 from ..inference.simulation import check_simulation_memory
@@ -164,7 +165,7 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
         settings = Settings.build(time_limit if resume is None else None, **fields)
     else:
         settings = settings.replace(**fields)
-    _check_model(model)
+    check_model(model, "solve")
     execution = Execution(workers, scheduler, checkpoint, checkpoint_every, time_limit)
     if settings.discount is not None:
         model = model.with_discount(settings.discount)
@@ -296,12 +297,6 @@ def _result(model, settings, runs: dict, interrupted: bool, clock: Clock) -> Sol
     return SolveResult(policy=best.policy, value=best.value, likelihood=best.likelihood, history=best.history,
                        runs=ordered, interrupted=interrupted, exact=exact, estimate=estimate, estimate_note=note)
 
-
-def _check_model(model) -> None:
-    """A :class:`TypeError` unless ``model`` is a model (a spec names one: ``dp.models.get``)."""
-    if not hasattr(model, "agents") or not hasattr(model, "with_discount"):
-        hint = f" (dp.models.get({model!r}) gives the model it names)" if isinstance(model, str) else ""
-        raise TypeError(f"solve: model must be a DecPOMDP, got {type(model).__name__}{hint}")
 
 
 def _failed(failures: dict, result, restarts: int) -> PlannerError:
