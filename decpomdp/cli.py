@@ -103,8 +103,10 @@ def _cmd_info(args) -> int:
 
 
 def _load_policy(args, model, verb):
-    """The policy file of ``evaluate``/``simulate``, with a line on stderr where it was made
-    for another model, and a note where it says another discount than the one used."""
+    """The policy file of ``evaluate``/``simulate`` and the model to use it on: with a line on
+    stderr where it was made for another model, and a note where it says another discount than
+    the one used (its own, where the model's is 1 and no --discount is given: a discount of 1
+    has no infinite-horizon value)."""
     policy, doc = JointPolicy.load_document(args.policy)
     try:
         policy.bind(model)
@@ -113,15 +115,21 @@ def _load_policy(args, model, verb):
     notes = file_notes(doc, model, args.policy)
     if notes["model"]:
         print(f"decpomdp {args.command}: warning: {notes['model']}", file=sys.stderr)
-    if notes["discount"] is not None and args.discount is None:
-        print(f"decpomdp {args.command}: note: {args.policy} says discount {notes['discount']:g}; {verb} with the "
+    recorded = notes["discount"]
+    if recorded is not None and args.discount is None:
+        if model.discount >= 1.0 and 0.0 < recorded < 1.0:
+            print(f"decpomdp {args.command}: note: {verb} with the discount {recorded:g} that {args.policy} "
+                  f"records (the model's is {model.discount:g}, which has no infinite-horizon value; pass "
+                  "--discount to choose)", file=sys.stderr)
+            return policy, model.with_discount(recorded)
+        print(f"decpomdp {args.command}: note: {args.policy} says discount {recorded:g}; {verb} with the "
               f"model's discount {model.discount:g} (pass --discount to choose)", file=sys.stderr)
-    return policy
+    return policy, model
 
 
 def _cmd_evaluate(args) -> int:
     m = models.get(args.model, args.discount)
-    pol = _load_policy(args, m, "evaluating")
+    pol, m = _load_policy(args, m, "evaluating")
     clusters = None if args.clusters is None else parse_clusters(args.clusters)
     print(f"{evaluate(m, pol, method=args.method, clusters=clusters):.12g}")
     how = plan(m, pol, args.method, clusters)  # the same plan evaluate used (kept per structure)
@@ -139,7 +147,7 @@ def _cmd_evaluate(args) -> int:
 
 def _cmd_simulate(args) -> int:
     m = models.get(args.model, args.discount)
-    pol = _load_policy(args, m, "simulating")
+    pol, m = _load_policy(args, m, "simulating")
     r = simulate(m, pol, episodes=args.episodes, horizon=args.horizon, seed=args.seed)
     print(f"mean {r.mean:.6g}{_spread(r, 1.0, 'stderr')}; {r.episodes} episodes, horizon {r.horizon})")
     return 0
@@ -726,8 +734,12 @@ def _out_of_memory(exc) -> str:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("decpomdp: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     with warnings.catch_warnings():
         warnings.showwarning = _plain_warnings(args.command, warnings.showwarning)
         try:

@@ -14,6 +14,7 @@ import numpy as np
 
 from .controllers import FSC, Mealy
 from .dbn import base_name, is_next
+from .files import check_memory
 from .plot import figure, save_figure
 
 #: Default picture sizes in pixels, and resolution.
@@ -22,6 +23,30 @@ POLICY_SIZE_PER_AGENT = (600, 600)
 DEFAULT_DPI = 100
 #: Edges and actions below this probability are left out of controller pictures.
 DEFAULT_THRESHOLD = 0.01
+#: The most nodes and edges one picture draws: beyond, a drawing takes minutes and is unreadable.
+MAX_DRAWN = 2000
+#: Bytes of memory per drawn node or edge (its patches, text and the renderer's paths), at most.
+DRAWN_BYTES = 50_000
+
+
+def check_drawing(elements: int, what: str) -> None:
+    """Refuse, before anything is drawn, a picture of more than :data:`MAX_DRAWN` nodes and edges
+    (or one past the memory limit), with what to do instead: the DOT text, which Graphviz lays
+    out at any size.
+
+    Examples
+    --------
+    >>> check_drawing(5000, "the controllers of policy.json")
+    Traceback (most recent call last):
+    ...
+    ValueError: the controllers of policy.json: 5,000 nodes and edges to draw, more than 2,000 in one picture; write DOT instead (-o FILE.dot, or policy_dot/dbn_dot) and lay it out with Graphviz (sfdp -Tpng FILE.dot), or raise --threshold
+    """
+    check_memory(DRAWN_BYTES * elements, f"{what}: a picture of {elements:,} nodes and edges",
+                 "write DOT instead (-o FILE.dot)")
+    if elements > MAX_DRAWN:
+        raise ValueError(f"{what}: {elements:,} nodes and edges to draw, more than {MAX_DRAWN:,} in one picture; "
+                         "write DOT instead (-o FILE.dot, or policy_dot/dbn_dot) and lay it out with Graphviz "
+                         "(sfdp -Tpng FILE.dot), or raise --threshold")
 
 
 # -- the two-slice DBN ---------------------------------------------------------------
@@ -159,6 +184,7 @@ def draw_dbn(model, path=None, *, size=DBN_SIZE, dpi: int = DEFAULT_DPI):
     from matplotlib.patches import Circle, FancyArrowPatch, RegularPolygon, Rectangle
 
     g = dbn_graph(model)
+    check_drawing(g.number_of_nodes() + g.number_of_edges(), f"the two-slice DBN of {model.name}")
     pos = dbn_layout(g)
     fig = figure(size, dpi)
     ax = fig.add_axes([0.02, 0.02, 0.96, 0.88])
@@ -333,12 +359,14 @@ def draw_policy(policy, path=None, *, model=None, threshold: float = DEFAULT_THR
     from matplotlib.patches import Circle, FancyArrowPatch
 
     agents = len(policy.controllers)
+    for i, c in enumerate(policy.controllers):
+        _check_drawable(c, i)
+    check_drawing(sum(c.size + int(np.count_nonzero(c.lam >= threshold)) for c in policy.controllers),
+                  "the policy's controllers")
     if size is None:
         size = (POLICY_SIZE_PER_AGENT[0] * agents, POLICY_SIZE_PER_AGENT[1])
     fig = figure(size, dpi)
     axes = fig.subplots(1, agents, squeeze=False)[0]
-    for i, c in enumerate(policy.controllers):
-        _check_drawable(c, i)
     for i, (ax, c) in enumerate(zip(axes, policy.controllers)):
         actions = _labels(model, i, "action", _n_actions(c))
         observations = _labels(model, i, "observation", c.observations if _is_mealy(c) else c.lam.shape[1])

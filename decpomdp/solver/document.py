@@ -161,17 +161,89 @@ def write_result(path, result, model, spec=None, settings=None) -> None:
 
 
 def read_result(path) -> dict:
-    """A result document back from ``path`` (checked to have something to plot).
+    """A result document back from ``path`` (checked to have something to plot: see
+    :func:`check_result`).
 
     Raises
     ------
     ValueError
-        Not JSON, or no ``"runs"`` or ``"history"``.
+        Not JSON, no ``"runs"`` or ``"history"``, or one that is malformed (naming the file,
+        the run and the column).
     """
     doc = read_json(path, "result file")
     if not isinstance(doc, dict) or ("runs" not in doc and "history" not in doc):
         raise ValueError(f"{path}: no \"runs\" or \"history\" to plot (write it with decpomdp solve --out)")
+    check_result(doc, str(path))
     return doc
+
+
+_REQUIRED = ("iteration", "likelihood", "value", "seconds")
+
+
+def check_result(doc: dict, source: str = "result") -> None:
+    """A :class:`ValueError` naming ``source``, the run and the column where a result document's
+    histories are not plottable: ``"runs"`` a list of objects, each with a ``"history"`` of
+    columns (``iteration``, ``likelihood``, ``value``, ``seconds``: lists of numbers of one length,
+    at least one record); a top-level ``"history"`` a list of such records.
+
+    Examples
+    --------
+    >>> check_result({"runs": "x"}, "r.json")
+    Traceback (most recent call last):
+    ...
+    ValueError: r.json: "runs" must be a list of runs, not a str
+    >>> check_result({"runs": [{"history": {"iteration": [0, 1], "likelihood": [0.5], "value": [1, 2],
+    ...                                     "seconds": [0, 1]}}]}, "r.json")
+    Traceback (most recent call last):
+    ...
+    ValueError: r.json: run 0: history column "likelihood" has 1 entries, "iteration" has 2
+    """
+    _check_number(doc, "value", source)
+    runs = doc.get("runs")
+    if runs is not None:
+        if not isinstance(runs, list):
+            raise ValueError(f"{source}: \"runs\" must be a list of runs, not a {type(runs).__name__}")
+        for i, run in enumerate(runs):
+            if not isinstance(run, dict) or "history" not in run:
+                raise ValueError(f"{source}: run {i}: not an object with a \"history\"")
+            _check_number(run, "value", f"{source}: run {i}")
+            _check_history(run["history"], f"{source}: run {i}")
+    if not runs:
+        if "history" not in doc:
+            raise ValueError(f"{source}: no runs and no \"history\" to plot")
+        _check_history(doc["history"], source)
+
+
+def _check_number(doc: dict, key: str, where: str) -> None:
+    value = doc.get(key)
+    if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                              or not math.isfinite(value)):
+        raise ValueError(f"{where}: \"{key}\" is {value!r}, not a finite number")
+
+
+def _check_history(history, where: str) -> None:
+    if isinstance(history, list):
+        if not all(isinstance(r, dict) for r in history):
+            raise ValueError(f"{where}: history must be a list of records (objects)")
+        columns = {k: [r.get(k) for r in history] for k in _REQUIRED}
+    elif isinstance(history, dict):
+        columns = {}
+        for k in _REQUIRED:
+            if not isinstance(history.get(k), list):
+                raise ValueError(f"{where}: history column \"{k}\" missing or not a list")
+            columns[k] = history[k]
+    else:
+        raise ValueError(f"{where}: history must be a list of records or an object of columns, not a "
+                         f"{type(history).__name__}")
+    n = len(columns["iteration"])
+    if n == 0:
+        raise ValueError(f"{where}: an empty history (no records to plot)")
+    for k, column in columns.items():
+        if len(column) != n:
+            raise ValueError(f"{where}: history column \"{k}\" has {len(column)} entries, \"iteration\" has {n}")
+        bad = [x for x in column if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)]
+        if bad:
+            raise ValueError(f"{where}: history column \"{k}\" holds {bad[0]!r}, not a finite number")
 
 
 def result_runs(result) -> list:
@@ -208,6 +280,7 @@ def result_runs(result) -> list:
     if not isinstance(result, dict) and not hasattr(result, "runs"):
         result = read_result(result)
     if isinstance(result, dict):
+        check_result(result)
         entries = result.get("runs")
         if not entries:
             return [{"restart": 0, "best": True, **arrays(result["history"])}]

@@ -1,0 +1,33 @@
+"""The ``decpomdp`` command's entry point (``[project.scripts]``): :func:`decpomdp.cli.main`, with
+a Ctrl-C that comes while the package is still being imported ending as quietly as one during the
+work (a line on stderr, exit status 130) instead of with a traceback.
+
+It lives outside the package because nothing inside it runs before the package's imports: this
+module imports the command line inside :func:`main`, where the interrupt can be caught.
+"""
+
+import sys
+
+#: Exit status of a command stopped by Ctrl-C (as :data:`decpomdp.cli.EXIT_INTERRUPTED`).
+EXIT_INTERRUPTED = 130
+
+
+def main(argv=None) -> int:
+    """Run the command line; 130 where Ctrl-C comes during its imports.
+
+    Examples
+    --------
+    >>> main(["info", "--list"]) == 0  # doctest: +ELLIPSIS
+    broadcast ...
+    True
+    """
+    try:
+        from decpomdp.cli import main as command_line
+    except KeyboardInterrupt:
+        sys.stderr.write("decpomdp: interrupted\n")
+        return EXIT_INTERRUPTED
+    return command_line(argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
