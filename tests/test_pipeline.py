@@ -267,3 +267,15 @@ def test_a_time_limit_without_restarts_restarts_until_the_time_is_up(tmp_path, c
     doc = json.loads(out.read_text())
     assert len(doc["restarts"]) > 10 and TIME_LIMIT_RESTARTS > len(doc["restarts"])
     assert doc["value"] == pytest.approx(dp.evaluate(m, dp.JointPolicy.load(out)), abs=1e-9)
+
+
+def test_no_restart_of_a_later_round_repeats_the_first_round():
+    """With more than 8 restarts, restart k + 8 starts from restart k + 8's own seed: never the same
+    start (and so the same run) as restart k, whatever the planner of that slot."""
+    m, s = dp.models.dectiger(), Settings(nodes=3, restarts=18, max_iter=3, seed=0)
+    for k in range(8):
+        first, later = run_restart(m, k, None, s), run_restart(m, k + 8, None, s)
+        assert first.seed != later.seed
+        assert first.history[0].likelihood != later.history[0].likelihood, (k, first.planner, later.planner)
+    # The first round is the schedule as it was: the MBDP periodic starts and the open-loop start.
+    assert [pipeline.Pipeline().planner_for(m, s, k)[1] for k in range(8)] == list(pipeline.SCHEDULE)

@@ -4,12 +4,13 @@ engines, exact evaluation, references and Monte Carlo simulation."""
 from .engines import DENSE_LIMIT, ENGINES, Engine, EngineError, EStep, GroupPlan
 from .evaluation import ValueFunction, evaluate, value_function
 from .policy_network import PolicyNetwork, compile_network
-from .plan import METHODS, EngineChoice, Plan, check_method, plan
+from .plan import METHODS, CostWarning, EngineChoice, Plan, check_method, plan
 from .reference import flat_tables, reference_e_step, reference_local_e_step, reference_value
 from .scale import EvaluationError, RewardScale, reward_scale
 from .simulation import SimulationResult, simulate
 
 __all__ = [
+    "CostWarning",
     "DENSE_LIMIT",
     "ENGINES",
     "EStep",

@@ -33,6 +33,10 @@ RESTART_BYTES = 4096
 #: Without a time limit, an E-step estimated to take longer than this many seconds is warned of.
 LONG_E_STEP = 600.0
 
+#: A solve whose first E-step (which always runs, so that there is a result) is estimated to pass
+#: the time limit by more than this many seconds is refused; by less, it is warned of.
+OVERRUN = 60.0
+
 
 def _format_seconds(seconds: float) -> str:
     """``seconds`` for people: ``'40 s'``, ``'20 min'``, ``'2.1 h'``.
@@ -52,15 +56,18 @@ def _format_seconds(seconds: float) -> str:
 def check_solve(model, settings: Settings, seconds_left: float | None = None) -> None:
     """What a solve can be refused for before any work: the restarts' bookkeeping and the final
     estimate's episodes against the memory limit, and one E-step of the start's plan against the
-    time left (``seconds_left``; without one, an E-step estimated to take more than
-    :data:`LONG_E_STEP` seconds is warned of with a :class:`~decpomdp.inference.plan.CostWarning`).
+    time left (``seconds_left``).  The first E-step always runs (a solve always has a result), so
+    one estimated to pass the limit by more than :data:`OVERRUN` seconds is refused, by less
+    warned of (a :class:`~decpomdp.inference.plan.CostWarning`); without a time limit, one
+    estimated to take more than :data:`LONG_E_STEP` seconds is warned of.  The estimates are
+    lower bounds (:meth:`~decpomdp.inference.Plan.e_step_seconds`).
 
     Raises
     ------
     ResourceError
         Too many restarts, or too many episodes where the values are approximate.
     SettingsError
-        One E-step would take longer than the time left (nothing would be evaluated in time).
+        One E-step would pass the time limit by more than :data:`OVERRUN` seconds.
 
     Examples
     --------
@@ -83,11 +90,15 @@ def check_solve(model, settings: Settings, seconds_left: float | None = None) ->
         return
     what = (f"one E-step of the {how.name} engine on {model.name} ({how.interface:,} interface entries) would take "
             f"at least about {_format_seconds(seconds)}")
-    if seconds_left is not None and seconds > seconds_left:
+    if seconds_left is not None and seconds > seconds_left + OVERRUN:
         raise SettingsError(f"{what}, more than the {_format_seconds(seconds_left)} of the time limit: nothing would "
                             "be evaluated in time; use fewer controller nodes, the plan's own engine (method "
                             "'auto') or a longer time limit")
-    if seconds_left is None and seconds > LONG_E_STEP:
+    if seconds_left is not None and seconds > seconds_left:
+        warnings.warn(f"{what}, more than the {_format_seconds(seconds_left)} of the time limit: the first E-step "
+                      "runs all the same (a solve always has a result), so the solve ends late", CostWarning,
+                      stacklevel=3)
+    elif seconds_left is None and seconds > LONG_E_STEP:
         warnings.warn(f"{what}; a time limit stops the solve in time (with the best policy so far)", CostWarning,
                       stacklevel=3)
 

@@ -1,0 +1,138 @@
+"""The API's boundaries: wrong types, out-of-range numbers and awkward inputs get an error that
+names the function, the argument or the file and what is wrong, never numpy's or Python's own."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import decpomdp as dp
+from decpomdp import cli
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def run(capsys, *args):
+    code = cli.main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+# -- types and ranges of the computing functions -----------------------------------------------------
+@pytest.mark.parametrize("call,error,message", [
+    (lambda m: dp.solve("dectiger", nodes=2), TypeError,
+     "solve: model must be a DecPOMDP, got str 'dectiger' (dp.models.get('dectiger') gives the model it names)"),
+    (lambda m: dp.evaluate(m, None), TypeError, "evaluate: policy must be a JointPolicy"),
+    (lambda m: dp.simulate(m, "policy.json"), TypeError, "simulate: policy must be a JointPolicy"),
+    (lambda m: dp.e_step(m, None), TypeError, "e_step: policy must be a JointPolicy"),
+    (lambda m: dp.plan("dectiger", None), TypeError, "plan: model must be a DecPOMDP"),
+    (lambda m: dp.random_policy(m, 2.5), dp.PolicyError, "nodes must be an integer >= 1 (or one per agent), got 2.5"),
+    (lambda m: dp.random_policy(m, -1), dp.PolicyError, "nodes must be an integer >= 1 (or one per agent), got -1"),
+    (lambda m: dp.random_policy(m, 0), dp.PolicyError, "nodes must be an integer >= 1 (or one per agent), got 0"),
+    (lambda m: dp.random_policy(m, [2, True]), dp.PolicyError, "got True"),
+    (lambda m: dp.random_policy(m, 2, seed=-1), ValueError,
+     "seed must be None, an integer >= 0, a SeedSequence or a numpy Generator, got -1"),
+    (lambda m: dp.simulate(m, dp.random_policy(m, 1, seed=0), 10, seed=-1), dp.EvaluationError,
+     "seed must be None, an integer >= 0"),
+    (lambda m: dp.solve(m, seed=-1), dp.SettingsError, "seed must be >= 0, got -1"),
+])
+def test_wrong_arguments_are_named(call, error, message):
+    with pytest.raises(error) as info:
+        call(dp.models.dectiger())
+    assert message in str(info.value)
+
+
+# -- factors -----------------------------------------------------------------------------------------
+def test_factor_tables_and_operations_are_checked():
+    with pytest.raises(dp.files.ResourceError, match=r"a table of shape \(2, 2, .*\) would need about 8 TiB"):
+        dp.Factor(np.broadcast_to(1.0, (2,) * 40), [f"x{i}" for i in range(40)])
+    with pytest.raises(dp.FactorError, match=r"index names must be strings, got 0 \(int\)"):
+        dp.Factor([1.0, 2.0], [0])
+    with pytest.raises(dp.FactorError, match="table holds a number too large for a float"):
+        dp.Factor([10**400], ["s"])
+    f = dp.Factor([[0.9, 0.1], [0.2, 0.8]], ["s", "s'"], children=["s'"])
+    with pytest.raises(dp.FactorError, match="value 0.5 of 's' is not an integer"):
+        f.restrict({"s": 0.5})
+    assert f.restrict({"s": np.int64(1)}).data.tolist() == [0.2, 0.8]
+    with pytest.raises(dp.FactorError, match=r"summing out \['s'\] overflows"):
+        dp.Factor([1e308, 1e308], ["s"]).marginalize(["s"])
+    with pytest.raises(dp.FactorError, match="the product of U\\(s\\), U\\(t\\) overflows"):
+        dp.Factor([1e308], ["s"]).product(dp.Factor([1e308], ["t"]))
+    many = [dp.Factor([1.0, 1.0], [f"v{i}"]) for i in range(40)]
+    with pytest.raises(dp.files.ResourceError, match=r"the product of .* \(over 40 indices: 2 x 2 .*\) would need"):
+        many[0].product(*many[1:])
+
+
+# -- messages about inputs ------------------------------------------------------------------------------
+def test_a_number_too_long_for_python_names_the_policy_file(tmp_path, capsys):
+    path = tmp_path / "policy.json"
+    path.write_text('{"format": "decpomdp-fsc/1", "agents": [{"nu": [1' + "0" * 5000 + ']}]}')
+    code, out, err = run(capsys, "evaluate", "dectiger", path)
+    assert code == 2
+    assert f"{path}: not a policy file: a number of more than {sys.get_int_max_str_digits()} digits" in err
+    assert "set_int_max_str_digits" not in err
+
+
+def test_awkward_model_specs_are_named(tmp_path, capsys):
+    loop = tmp_path / "loop.dpomdp"
+    loop.symlink_to(loop)
+    dangling = tmp_path / "gone.dpomdp"
+    dangling.symlink_to(tmp_path / "nowhere.dpomdp")
+    cases = [(loop, f"{loop}: a symbolic link that loops"),
+             (dangling, f"{dangling}: a symbolic link to {tmp_path / 'nowhere.dpomdp'}, which does not exist"),
+             ("", "an empty model spec: give a built-in name (decpomdp info --list) or a model file"),
+             (tmp_path, f"{tmp_path}: is a directory, not a model file")]
+    for spec, message in cases:
+        with pytest.raises(dp.ModelError) as info:
+            dp.models.get(spec)
+        assert message in str(info.value)
+    code, out, err = run(capsys, "info", loop)
+    assert code == 2 and "a symbolic link that loops" in err
+
+
+def test_a_model_file_with_old_mac_line_ends_reads_as_the_same_model(tmp_path):
+    path = tmp_path / "tiger.dpomdp"
+    dp.save(dp.models.dectiger(), path)
+    cr = tmp_path / "cr.dpomdp"
+    cr.write_bytes(path.read_bytes().replace(b"\n", b"\r"))
+    assert dp.load(cr).digest() == dp.load(path).digest()
+
+
+def test_evaluate_takes_the_policy_files_discount_where_the_models_is_one(tmp_path, capsys):
+    model = tmp_path / "box.dpomdp"
+    dp.save(dp.models.dectiger().with_discount(1.0), model)
+    policy = tmp_path / "policy.json"
+    m = dp.models.dectiger()
+    pol = dp.random_policy(m, 2, seed=0)
+    pol.save(policy, discount=0.9)
+    code, out, err = run(capsys, "evaluate", model, policy)
+    assert code == 0, err
+    assert float(out) == pytest.approx(dp.evaluate(m, pol), abs=1e-9)
+    assert f"note: evaluating with the discount 0.9 that {policy} records (the model's is 1" in err
+    code, out, err = run(capsys, "simulate", model, policy, "--episodes", "50")
+    assert code == 0 and "simulating with the discount 0.9" in err
+
+
+# -- Ctrl-C while the package is still being imported --------------------------------------------------
+@pytest.mark.parametrize("delay", [0.0, 0.05, 0.15])
+def test_ctrl_c_during_the_imports_ends_quietly(delay):
+    """The console script's code (``from decpomdp_launch import main; sys.exit(main())``), stopped
+    by Ctrl-C ``delay`` seconds after the interpreter has started, while the package imports."""
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    script = ("import re, sys\nsys.stderr.write('started\\n'); sys.stderr.flush()\n"
+              "from decpomdp_launch import main\nsys.exit(main())")
+    proc = subprocess.Popen([sys.executable, "-c", script, "info", "dectiger"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    assert proc.stderr.readline() == "started\n"
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert "Traceback" not in err, err
+    assert proc.returncode in (0, 130), (proc.returncode, err)  # finished already, or stopped quietly
+    if proc.returncode == 130:
+        assert err.strip().endswith("interrupted") and len(err.strip().splitlines()) == 1, err
