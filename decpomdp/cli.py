@@ -613,7 +613,8 @@ def build_parser() -> argparse.ArgumentParser:
   iterations and one per finished restart.  --quiet prints nothing but errors.
 
 interruption:
-  The first Ctrl-C or SIGTERM stops EM after the iteration in progress, a second one at once;
+  The first Ctrl-C or SIGTERM stops EM after the iteration in progress (within about a second
+  inside one long E-step), a second one at once;
   either way the best policy so far (the exact value printed on stderr) is written to --out,
   the state to --checkpoint, and the exit status is 130.  With --checkpoint FILE the state is
   also saved every --checkpoint-every iterations and after each restart (replaced atomically);

@@ -1,4 +1,22 @@
-"""Files and resources: atomic writes, JSON documents read with clear errors, and the memory limit (stdlib only).
+"""Files and resources: outputs that never destroy what they do not own, inputs read within the
+memory limit, strict JSON, and the memory limit itself (stdlib and numpy only).
+
+Outputs
+-------
+Every writer of the package checks its path with :func:`check_output` before
+the work and writes through :func:`atomic_output` (:func:`atomic_write` for
+text): an empty path, a directory, a device, a FIFO, a socket and the files
+the command reads are refused; a symbolic link is written through to its
+target, atomically there (the link stays).  Documents are written with
+:func:`dumps`, strict JSON (no NaN or infinities).
+
+Inputs
+------
+Every file the package reads (models, policies, checkpoints, results) comes
+through :func:`read_input`: a regular file's size is checked against the
+memory limit before it is read; a device, a FIFO or a socket is read in
+pieces, each checked, and a FIFO without a writer is refused after
+:data:`FIFO_WAIT` seconds.
 
 Memory limit
 ------------

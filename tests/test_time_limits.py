@@ -114,22 +114,23 @@ sys.exit(main(["solve", "dectiger", "--method", "series", "--algorithm", "em", "
 """
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path)
-    t0 = time.perf_counter()
     while True:  # the plan's lines, then the first record's
         line = proc.stdout.readline()
         assert line, proc.stderr.read()
+        if line.startswith("  dectiger:"):
+            planned = time.perf_counter()
         if line.startswith("restart 0 iteration 0:"):
             break
-    first = time.perf_counter() - t0
+    e_step = time.perf_counter() - planned
+    time.sleep(0.2 * e_step)  # well inside the second E-step
     proc.send_signal(signal.SIGTERM)
     t1 = time.perf_counter()
     out_text, err = proc.communicate(timeout=300)
     after = time.perf_counter() - t1
     assert proc.returncode == 130, err
     assert "SIGTERM: stopping after the current iteration" in err
-    # An E-step takes about as long as the first record took; the cut came within the grace (1 s).
-    assert after < cli.STOP_GRACE + 0.5 * first + 2.0, (after, first)
-    assert "restart 0 iteration 1:" not in out_text  # the second E-step never finished
+    assert "restart 0 iteration 1:" not in out_text  # the second E-step was cut, never finished
+    assert after < cli.STOP_GRACE + 0.5 * e_step, (after, e_step)  # within the grace, not at the step's end
     assert out.exists()
 
 
