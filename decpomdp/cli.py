@@ -36,7 +36,7 @@ from .inference import METHODS, evaluate, plan, simulate
 from .inference.clusters import parse_clusters
 from .models import registry as models
 from .planners import PlannerError
-from .plot import plot_result
+from .plot import check_picture, plot_result
 from .runs import watching
 from .solver import (RESUME_FREE, Checkpointer, Execution, Settings, algorithm_names, load_checkpoint, read_result,
                      solve, write_result)
@@ -496,6 +496,7 @@ def _size(args):
 
 def _cmd_plot(args) -> int:
     check_output(args.out, "-o", [args.result])
+    check_picture(_size(args), args.dpi)
     doc = read_result(args.result)
     try:
         plot_result(doc, args.out, size=_size(args), dpi=args.dpi, title=args.title)
@@ -518,6 +519,8 @@ def _is_policy_file(target: str) -> bool:
 def _cmd_draw(args) -> int:
     if args.out != "-":
         check_output(args.out, "-o", [args.target])
+    if args.width is not None or args.height is not None or args.dpi != 100:
+        check_picture((1 if args.width is None else args.width, 1 if args.height is None else args.height), args.dpi)
     fmt = args.format or (Path(args.out).suffix.lower().lstrip(".") if args.out != "-" else "dot")
     if fmt == "gv":
         fmt = "dot"

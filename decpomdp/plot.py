@@ -7,16 +7,40 @@ plotting works without a display and leaves pyplot's global state alone.
 
 from __future__ import annotations
 
+import numbers
 from pathlib import Path
 
 import numpy as np
 
-from .files import atomic_output
+from .files import atomic_output, check_memory
 from .solver.document import read_result, result_runs
 
 #: Default picture size in pixels (width, height) and resolution.
 DEFAULT_SIZE = (1000, 700)
 DEFAULT_DPI = 100
+
+
+#: Bytes of memory per pixel of a picture while it is drawn (RGBA, and the renderer's copy).
+PIXEL_BYTES = 8
+
+
+def check_picture(size, dpi) -> None:
+    """A :class:`ValueError` for a picture size or resolution that is not a positive integer, and a
+    :class:`~decpomdp.files.ResourceError` for one whose pixels would pass the memory limit.
+
+    Examples
+    --------
+    >>> check_picture((10**6, 10**6), 100)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    decpomdp.files.ResourceError: a picture of 1000000 x 1000000 pixels would need about 7.28 TiB, ...
+    """
+    for what, value in (("width", size[0]), ("height", size[1]), ("resolution (dpi)", dpi)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+            raise ValueError(f"picture {what} must be an integer >= 1{' pixels' if what != 'resolution (dpi)' else ''}"
+                             f", got {value!r}")
+    check_memory(PIXEL_BYTES * size[0] * size[1], f"a picture of {size[0]} x {size[1]} pixels",
+                 "draw a smaller picture (--width, --height)")
 
 
 def figure(size=DEFAULT_SIZE, dpi: int = DEFAULT_DPI):
@@ -26,7 +50,12 @@ def figure(size=DEFAULT_SIZE, dpi: int = DEFAULT_DPI):
     --------
     >>> figure((300, 200), 100).get_size_inches().tolist()
     [3.0, 2.0]
+    >>> figure((0, 200), 100)
+    Traceback (most recent call last):
+    ...
+    ValueError: picture width must be an integer >= 1 pixels, got 0
     """
+    check_picture(size, dpi)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

@@ -136,3 +136,22 @@ def test_ctrl_c_during_the_imports_ends_quietly(delay):
     assert proc.returncode in (0, 130), (proc.returncode, err)  # finished already, or stopped quietly
     if proc.returncode == 130:
         assert err.strip().endswith("interrupted") and len(err.strip().splitlines()) == 1, err
+
+
+# -- picture sizes (found by the command-line fuzz) ---------------------------------------------------
+@pytest.mark.parametrize("options,message", [
+    (["--dpi", "0"], "picture resolution (dpi) must be an integer >= 1, got 0"),
+    (["--width", "0"], "picture width must be an integer >= 1 pixels, got 0"),
+    (["--width", "1000000", "--height", "1000000"], "a picture of 1000000 x 1000000 pixels would need about"),
+])
+def test_picture_sizes_are_checked_before_the_work(tmp_path, capsys, options, message):
+    result = tmp_path / "r.json"
+    m = dp.models.dectiger()
+    dp.solver.write_result(result, dp.solve(m, nodes=1, restarts=1, max_iter=2), m, "dectiger")
+    for argv in (["plot", result, "-o", tmp_path / "fig.png"], ["draw", "dectiger", "-o", tmp_path / "dbn.png"]):
+        # draw takes a size where both sides are given
+        extra = options + (["--height", "5"] if argv[0] == "draw" and "--height" not in options
+                           and "--width" in options else [])
+        code, out, err = run(capsys, *argv, *extra)
+        assert code == 2 and message in err and "Traceback" not in err, (argv, err)
+    assert not (tmp_path / "fig.png").exists() and not (tmp_path / "dbn.png").exists()

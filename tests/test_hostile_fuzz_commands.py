@@ -253,6 +253,8 @@ def strict_json(path: Path) -> bool:
 def check_case(case: dict, template: Path, stats: dict) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         ws = Workspace(Path(tmp), template)
+        here = os.getcwd()
+        os.chdir(tmp)  # a relative path (a spec's name as -o) lands in the workspace
         try:
             argv, out = argv_of(case, ws)
             before = ws.snapshot()
@@ -261,6 +263,7 @@ def check_case(case: dict, template: Path, stats: dict) -> None:
             seconds = time.perf_counter() - start
             after = ws.snapshot()
         finally:
+            os.chdir(here)
             ws.close()
         where = f"{argv}: status {status}\n{err[-2000:]}"
         assert status in (0, 2), where
@@ -271,7 +274,7 @@ def check_case(case: dict, template: Path, stats: dict) -> None:
         # Nothing read was changed; what was written is a regular file (through a link: its target).
         written = set()
         if out:
-            target = Path(out)
+            target = Path(tmp) / out
             written = {target.name}
             if target.is_symlink():
                 written.add(Path(os.path.realpath(target)).name)
@@ -279,8 +282,8 @@ def check_case(case: dict, template: Path, stats: dict) -> None:
             if name in written and entry[0] in ("file", "link"):
                 continue
             assert after.get(name) == entry, (where, name, entry, after.get(name))
-        if out and status == 0 and case["command"] in ("solve", "plot", "draw") and Path(out).exists():
-            real = Path(os.path.realpath(out))
+        if out and status == 0 and case["command"] in ("solve", "plot", "draw") and (Path(tmp) / out).exists():
+            real = Path(os.path.realpath(Path(tmp) / out))
             assert stat.S_ISREG(os.stat(real).st_mode), where
             if case["command"] == "solve":
                 assert strict_json(real), where

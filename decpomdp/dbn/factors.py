@@ -92,9 +92,9 @@ class Factor:
             missing = [c for c in self.children if c not in inds]
             if missing:
                 raise FactorError(f"factor {self.name}: children {missing} are not among its indices {inds}")
-        shape = getattr(data, "shape", None)
-        if isinstance(shape, tuple):  # an array, maybe a broadcast view of far fewer numbers: its copy
-            check_memory(8 * math.prod(int(n) for n in shape), f"factor {self.name}: a table of shape {shape}",
+        if isinstance(data, np.ndarray) and 0 in data.strides:
+            # A broadcast view holds far fewer numbers than its copy needs.
+            check_memory(8 * math.prod(data.shape), f"factor {self.name}: a table of shape {data.shape}",
                          "use a smaller table (or a factor over fewer variables)")
         try:
             # C order always: a table's memory layout decides numpy's and BLAS's
