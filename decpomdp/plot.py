@@ -22,6 +22,8 @@ DEFAULT_DPI = 100
 
 #: Bytes of memory per pixel of a picture while it is drawn (RGBA, and the renderer's copy).
 PIXEL_BYTES = 8
+#: The lowest resolution that draws text (below, the labels' fonts are less than a pixel high).
+MIN_DPI = 20
 
 
 def check_picture(size, dpi) -> None:
@@ -35,10 +37,10 @@ def check_picture(size, dpi) -> None:
     ...
     decpomdp.files.ResourceError: a picture of 1000000 x 1000000 pixels would need about 7.28 TiB, ...
     """
-    for what, value in (("width", size[0]), ("height", size[1]), ("resolution (dpi)", dpi)):
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-            raise ValueError(f"picture {what} must be an integer >= 1{' pixels' if what != 'resolution (dpi)' else ''}"
-                             f", got {value!r}")
+    for what, value, least in (("width", size[0], 1), ("height", size[1], 1), ("resolution (dpi)", dpi, MIN_DPI)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
+            raise ValueError(f"picture {what} must be an integer >= {least}"
+                             f"{' pixels' if what != 'resolution (dpi)' else ''}, got {value!r}")
     check_memory(PIXEL_BYTES * size[0] * size[1], f"a picture of {size[0]} x {size[1]} pixels",
                  "draw a smaller picture (--width, --height)")
 

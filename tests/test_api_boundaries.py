@@ -140,7 +140,8 @@ def test_ctrl_c_during_the_imports_ends_quietly(delay):
 
 # -- picture sizes (found by the command-line fuzz) ---------------------------------------------------
 @pytest.mark.parametrize("options,message", [
-    (["--dpi", "0"], "picture resolution (dpi) must be an integer >= 1, got 0"),
+    (["--dpi", "0"], "picture resolution (dpi) must be an integer >= 20, got 0"),
+    (["--dpi", "1"], "picture resolution (dpi) must be an integer >= 20, got 1"),
     (["--width", "0"], "picture width must be an integer >= 1 pixels, got 0"),
     (["--width", "1000000", "--height", "1000000"], "a picture of 1000000 x 1000000 pixels would need about"),
 ])
