@@ -20,6 +20,11 @@ policies can load it) with the solve's outcome added::
      "estimate": {"mean": ..., "stderr": ..., "interval": [lo, hi], "episodes": 20000,
                   "horizon": 88, "seed": 0}}      # only where "values" is "approximate"
 
+The file is strict JSON (no NaN or infinities): from one episode the standard
+error is undefined, so ``"stderr"`` and ``"interval"`` are ``null`` and the
+estimate's ``"note"`` says why; an estimate the time limit (or an interrupt)
+left out is ``"estimate": null`` with ``"estimate_note"``.
+
 ``history`` is the best run's; ``planner`` names the planner of each restart
 (:func:`decpomdp.planners.planner_names`); ``runs`` has every restart's history as columns,
 each with ``"values"``: whether its history's values are exact or the factored
