@@ -8,7 +8,7 @@ result file know nothing of what a planner does.
 """
 
 from .checkpoint import DEFAULT_CHECKPOINT_EVERY, Checkpoint, CheckpointError, Checkpointer, load_checkpoint
-from .document import read_result, result_document, result_runs, write_result
+from .document import check_result, read_result, result_document, result_runs, write_result
 from .restarts import restart_seed, restart_seeds, run_restart, start_policy
 from .results import SolveResult
 from .schedules import SCHEDULES, algorithm_names, schedule_for
@@ -28,6 +28,7 @@ __all__ = [
     "SolveResult",
     "TIME_LIMIT_RESTARTS",
     "algorithm_names",
+    "check_result",
     "load_checkpoint",
     "read_result",
     "restart_seed",
