@@ -3,7 +3,9 @@ a Ctrl-C that comes while the package is still being imported ending as quietly 
 work (a line on stderr, exit status 130) instead of with a traceback.
 
 It lives outside the package because nothing inside it runs before the package's imports: this
-module imports the command line inside :func:`main`, where the interrupt can be caught.
+module imports the command line inside :func:`main`, where the interrupt can be caught.  (The
+console script's own first line, which imports this module of one ``import sys``, is the only
+moment left where Python itself reports a Ctrl-C.)
 """
 
 import sys

@@ -122,10 +122,11 @@ def test_evaluate_takes_the_policy_files_discount_where_the_models_is_one(tmp_pa
 @pytest.mark.parametrize("delay", [0.0, 0.05, 0.15])
 def test_ctrl_c_during_the_imports_ends_quietly(delay):
     """The console script's code (``from decpomdp_launch import main; sys.exit(main())``), stopped
-    by Ctrl-C ``delay`` seconds after the interpreter has started, while the package imports."""
+    by Ctrl-C ``delay`` seconds after the launcher (which imports nothing) was imported: while
+    the package imports, or later."""
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    script = ("import re, sys\nsys.stderr.write('started\\n'); sys.stderr.flush()\n"
-              "from decpomdp_launch import main\nsys.exit(main())")
+    script = ("import re, sys\nfrom decpomdp_launch import main\nsys.stderr.write('started\\n'); sys.stderr.flush()\n"
+              "sys.exit(main())")
     proc = subprocess.Popen([sys.executable, "-c", script, "info", "dectiger"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
     assert proc.stderr.readline() == "started\n"
