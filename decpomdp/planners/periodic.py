@@ -116,10 +116,11 @@ class PeriodicPlanner:
         if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
             run = improve_run(context, run)
         history = [first] + [r.renumbered(1 + i) for i, r in enumerate(run.history)]
-        kept = run.value >= search.value or run.interrupted
+        # The better of the two, interrupted or not (the best so far); the EM state continues a resume.
+        kept = run.value >= search.value
         return RunResult(policy=run.policy if kept else search.policy, value=run.value if kept else search.value,
                          likelihood=run.likelihood if kept else first.likelihood, history=history,
-                         converged=run.converged, stopped=run.stopped, interrupted=run.interrupted and kept,
+                         converged=run.converged, stopped=run.stopped, interrupted=run.interrupted,
                          seed=context.seed, restart=context.restart, planner=self.name, state=run.state)
 
     def _random_start(self, context, width: int) -> RunResult:
