@@ -31,14 +31,15 @@ from .controllers.periodic import periodic_width
 from .controllers.joint import file_notes
 from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot
 from .em import ACCELERATORS
-from .files import check_writable
+from .files import atomic_write, check_output, format_bytes, memory_limit
 from .inference import METHODS, evaluate, plan, simulate
 from .inference.clusters import parse_clusters
 from .models import registry as models
 from .planners import PlannerError
-from .plot import plot_result
-from .solver import (TIME_LIMIT_RESTARTS, Checkpointer, Execution, Settings, algorithm_names, describe_restart,
-                     load_checkpoint, read_result, solve, write_result)
+from .plot import check_picture, plot_result
+from .runs import watching
+from .solver import (RESUME_FREE, TIME_LIMIT_RESTARTS, Checkpointer, Execution, Settings, algorithm_names,
+                     describe_restart, load_checkpoint, read_result, solve, write_result)
 
 #: Exit status for bad input (unreadable file, malformed model or policy).
 EXIT_INPUT = 2
@@ -48,6 +49,8 @@ EXIT_DEPENDENCY = 3
 EXIT_INTERRUPTED = 130
 #: Exit status when the output's reader went away (128 + SIGPIPE, as a shell reports a Unix tool's).
 EXIT_BROKEN_PIPE = 141
+#: Seconds after the first Ctrl-C or SIGTERM when a computation still running is cut (see ``_Stop``).
+STOP_GRACE = 1.0
 
 EXIT_STATUS_HELP = f"""exit status:
   0    success
@@ -100,8 +103,10 @@ def _cmd_info(args) -> int:
 
 
 def _load_policy(args, model, verb):
-    """The policy file of ``evaluate``/``simulate``, with a line on stderr where it was made
-    for another model, and a note where it says another discount than the one used."""
+    """The policy file of ``evaluate``/``simulate`` and the model to use it on: with a line on
+    stderr where it was made for another model, and a note where it says another discount than
+    the one used (its own, where the model's is 1 and no --discount is given: a discount of 1
+    has no infinite-horizon value)."""
     policy, doc = JointPolicy.load_document(args.policy)
     try:
         policy.bind(model)
@@ -110,15 +115,21 @@ def _load_policy(args, model, verb):
     notes = file_notes(doc, model, args.policy)
     if notes["model"]:
         print(f"decpomdp {args.command}: warning: {notes['model']}", file=sys.stderr)
-    if notes["discount"] is not None and args.discount is None:
-        print(f"decpomdp {args.command}: note: {args.policy} says discount {notes['discount']:g}; {verb} with the "
+    recorded = notes["discount"]
+    if recorded is not None and args.discount is None:
+        if model.discount >= 1.0 and 0.0 < recorded < 1.0:
+            print(f"decpomdp {args.command}: note: {verb} with the discount {recorded:g} that {args.policy} "
+                  f"records (the model's is {model.discount:g}, which has no infinite-horizon value; pass "
+                  "--discount to choose)", file=sys.stderr)
+            return policy, model.with_discount(recorded)
+        print(f"decpomdp {args.command}: note: {args.policy} says discount {recorded:g}; {verb} with the "
               f"model's discount {model.discount:g} (pass --discount to choose)", file=sys.stderr)
-    return policy
+    return policy, model
 
 
 def _cmd_evaluate(args) -> int:
     m = models.get(args.model, args.discount)
-    pol = _load_policy(args, m, "evaluating")
+    pol, m = _load_policy(args, m, "evaluating")
     clusters = None if args.clusters is None else parse_clusters(args.clusters)
     print(f"{evaluate(m, pol, method=args.method, clusters=clusters):.12g}")
     how = plan(m, pol, args.method, clusters)  # the same plan evaluate used (kept per structure)
@@ -135,7 +146,7 @@ def _cmd_evaluate(args) -> int:
 
 def _cmd_simulate(args) -> int:
     m = models.get(args.model, args.discount)
-    pol = _load_policy(args, m, "simulating")
+    pol, m = _load_policy(args, m, "simulating")
     r = simulate(m, pol, episodes=args.episodes, horizon=args.horizon, seed=args.seed)
     print(f"mean {r.describe()}")
     return 0
@@ -287,14 +298,18 @@ class _Stop:
 
     The first signal asks EM to stop after the iteration in progress (every
     finished iteration is kept: the run's state is committed before it is
-    reported); a second one interrupts that iteration at once (the last
-    finished one is kept); later ones are ignored while the results are
-    written, so the policy file is always complete.
+    reported), or, where that iteration is still running :data:`STOP_GRACE`
+    seconds later (one long E-step, a Monte Carlo estimate), at the next
+    step of its computation (:func:`decpomdp.runs.poll`; the iteration is
+    dropped); a second one interrupts at once (the last finished iteration
+    is kept); later ones are ignored while the results are written, so the
+    policy file is always complete.
     """
 
     def __init__(self):
         self.count = 0
         self.name = None
+        self.when = None
         self.armed = True
         self.raised = False
         self.previous = {}
@@ -303,6 +318,7 @@ class _Stop:
         self.count += 1
         if self.count == 1:
             self.name = signal.Signals(signum).name
+            self.when = time.monotonic()
             # os.write, not print: a handler may run while print holds stderr's buffer.
             os.write(2, f"\n{self.name}: stopping after the current iteration and keeping the best policy "
                         f"(send it again to stop at once)\n".encode())
@@ -315,6 +331,14 @@ class _Stop:
         if self.count and self.armed and not self.raised:
             self.raised = True
             raise KeyboardInterrupt
+
+    def requested(self) -> bool:
+        """For :func:`decpomdp.runs.watching`: a stop asked for :data:`STOP_GRACE` seconds ago and not
+        yet honoured (an iteration that ends sooner stops at its end, through :meth:`check`)."""
+        if self.count and self.armed and not self.raised and time.monotonic() - self.when >= STOP_GRACE:
+            self.raised = True
+            return True
+        return False
 
     def install(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -343,16 +367,71 @@ def _progress_mode(args) -> str:
     return mode
 
 
+class _Guarded:
+    """Standard output during a solve: the first failure to write (a closed pipe, a full disk) is
+    kept and later writes are dropped, so that no progress line can cost the finished result."""
+
+    def __init__(self, stream):
+        self.stream, self.error = stream, None
+
+    def write(self, text):
+        if self.error is None:
+            try:
+                return self.stream.write(text)
+            except OSError as exc:
+                self.error = exc
+        return len(text)
+
+    def flush(self) -> None:
+        if self.error is None:
+            try:
+                self.stream.flush()
+            except OSError as exc:
+                self.error = exc
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
 def _cmd_solve(args) -> int:
     stop = _Stop()
     stop.install()
+    guarded = sys.stdout = _Guarded(sys.stdout)
     try:
-        return _solve(args, stop)
+        with watching(stop=stop.requested):  # the first signal reaches into a long E-step
+            status = _solve(args, stop)
     except KeyboardInterrupt:
         print("decpomdp solve: interrupted before any policy was evaluated; nothing written", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        status = EXIT_INTERRUPTED
     finally:
+        sys.stdout = guarded.stream
         stop.restore()
+    if guarded.error is None or status != 0:
+        return status
+    _discard_stdout()  # what is still buffered would fail again at exit
+    if isinstance(guarded.error, BrokenPipeError):
+        return EXIT_BROKEN_PIPE
+    print(f"decpomdp solve: error: standard output: {guarded.error.strerror or guarded.error} (what was solved is "
+          + (f"in {args.out})" if args.out is not None else "lost: no --out)"), file=sys.stderr)
+    return EXIT_INPUT
+
+
+def _model_meta(spec: str) -> dict:
+    """What a checkpoint keeps of the MODEL argument: as given, and a file's absolute path (for a
+    resume from another directory)."""
+    meta = {"model": spec}
+    if Path(spec).is_file():
+        meta["model_file"] = str(Path(spec).resolve())
+    return meta
+
+
+def _checkpoint_model(ck):
+    """The model a checkpoint names: its MODEL argument, or where that was a file that is not
+    found from here, the file by its absolute path."""
+    spec, absolute = ck.meta.get("model"), ck.meta.get("model_file")
+    if isinstance(absolute, str) and isinstance(spec, str) and not Path(spec).exists() and Path(absolute).is_file():
+        return absolute
+    return spec if isinstance(spec, str) else None
 
 
 def _solve(args, stop) -> int:
@@ -361,19 +440,20 @@ def _solve(args, stop) -> int:
     if "clusters" in given:
         given["clusters"] = parse_clusters(given["clusters"])
     ck = None
-    if args.resume:
+    if args.resume is not None:
         ck = load_checkpoint(args.resume)
         saved = ck.settings.to_dict()
-        spec = args.model or ck.meta.get("model")
+        spec = args.model or _checkpoint_model(ck)
         if not spec:
             print("decpomdp solve: MODEL is required (the checkpoint does not name it)", file=sys.stderr)
             return EXIT_INPUT
         clash = [f"--{k.replace('_', '-')} {getattr(args, k)} (checkpoint: {saved[k]})" for k, v in given.items()
-                 if Settings(**{k: v}).to_dict()[k] != saved[k]]
+                 if k not in RESUME_FREE and Settings(**{k: v}).to_dict()[k] != saved[k]]
         if clash:
             print(f"decpomdp solve: {args.resume} was made with other settings: {', '.join(clash)}", file=sys.stderr)
             return EXIT_INPUT
-        settings = ck.settings
+        # What decides nothing the restarts compute (the final estimate's episodes) may change.
+        settings = ck.settings.replace(**{k: v for k, v in given.items() if k in RESUME_FREE})
     else:
         spec = args.model
         if not spec:
@@ -381,16 +461,19 @@ def _solve(args, stop) -> int:
             return EXIT_INPUT
         settings = Settings.build(args.time_limit, **given)  # a time limit alone: restarts until then
     # Fail now, not after hours of solving: where results go, and how often progress is shown.
-    ck_path = args.checkpoint or args.resume
+    ck_path = args.checkpoint if args.checkpoint is not None else args.resume
     if args.every < 0:
         raise ValueError(f"--every must be >= 0 (0: no progress lines), got {args.every}")
-    for option, target in (("--out", args.out), ("--checkpoint", ck_path)):
-        if target:
-            check_writable(target, option)
-    if args.out and ck_path and Path(args.out).resolve() == Path(ck_path).resolve():
-        which = "--checkpoint" if args.checkpoint else "--resume (where checkpoints continue)"
+    # Nothing the command reads may be written over (a checkpoint continues into its own file).
+    if args.out is not None and ck_path is not None and Path(args.out).resolve() == Path(ck_path).resolve():
+        which = "--checkpoint" if args.checkpoint is not None else "--resume (where checkpoints continue)"
         raise ValueError(f"--out {args.out} and {which} {ck_path} name the same file: the result would overwrite "
                          "the checkpoint; give them different names")
+    model_file = [spec] if Path(spec).exists() else []
+    if args.out is not None:
+        check_output(args.out, "--out", model_file + [args.resume])
+    if ck_path is not None:
+        check_output(ck_path, "--checkpoint", model_file)
     model = models.get(spec, settings.discount)
     settings = settings.resolved(model)
     # The plan depends only on the policy's structure: any start shows it (and the
@@ -419,10 +502,10 @@ def _solve(args, stop) -> int:
         progress.say(f"resuming {args.resume}: {len(ck.finished)} restarts finished, "
                      f"{len(ck.partial)} in progress, {ck.elapsed:.1f} s so far")
     writer = None
-    if ck_path:
+    if ck_path is not None:
         every = args.checkpoint_every if args.checkpoint_every is not None else (
             ck.every if ck is not None else Checkpointer(ck_path).every)
-        writer = Checkpointer(ck_path, every, meta={"model": spec})
+        writer = Checkpointer(ck_path, every, meta=_model_meta(spec))
 
     def on_record(k, record, policy):
         progress.record(k, record)
@@ -444,9 +527,9 @@ def _solve(args, stop) -> int:
     # From here on a signal is only counted: the results are written whole.
     stop.armed = False
     interrupted = result.interrupted or stop.count > 0
-    progress.close(interrupted)
-    if args.out:
+    if args.out is not None:  # first: nothing printed below can cost the result
         write_result(args.out, result, model, spec, settings)
+    progress.close(interrupted)
     if failure is not None:
         print(f"decpomdp solve: error: {failure}", file=sys.stderr)
         print(f"decpomdp solve: the best of the restarts that ran has value {result.value!r}"
@@ -482,6 +565,8 @@ def _size(args):
 
 
 def _cmd_plot(args) -> int:
+    check_output(args.out, "-o", [args.result])
+    check_picture(_size(args), args.dpi)
     doc = read_result(args.result)
     try:
         plot_result(doc, args.out, size=_size(args), dpi=args.dpi, title=args.title)
@@ -503,6 +588,10 @@ def _is_policy_file(target: str) -> bool:
 
 
 def _cmd_draw(args) -> int:
+    if args.out != "-":
+        check_output(args.out, "-o", [args.target])
+    if args.width is not None or args.height is not None or args.dpi != 100:
+        check_picture((1 if args.width is None else args.width, 1 if args.height is None else args.height), args.dpi)
     fmt = args.format or (Path(args.out).suffix.lower().lstrip(".") if args.out != "-" else "dot")
     if fmt == "gv":
         fmt = "dot"
@@ -548,7 +637,7 @@ def _write_text(out: str, text: str) -> int:
     if out == "-":
         sys.stdout.write(text)
     else:
-        Path(out).write_text(text)
+        atomic_write(out, text, "-o")
     return 0
 
 
@@ -599,7 +688,8 @@ def build_parser() -> argparse.ArgumentParser:
   iterations and one per finished restart.  --quiet prints nothing but errors.
 
 interruption:
-  The first Ctrl-C or SIGTERM stops EM after the iteration in progress, a second one at once;
+  The first Ctrl-C or SIGTERM stops EM after the iteration in progress (within about a second
+  inside one long E-step), a second one at once;
   either way the best policy so far (the exact value printed on stderr) is written to --out,
   the state to --checkpoint, and the exit status is 130.  With --checkpoint FILE the state is
   also saved every --checkpoint-every iterations and after each restart (replaced atomically);
@@ -708,9 +798,26 @@ def _discard_stdout() -> None:
         pass  # not a real file descriptor (captured output): nothing to protect
 
 
+def _out_of_memory(exc) -> str:
+    """What to do when the system refused memory that no estimate refused first."""
+    try:
+        bound, source = memory_limit()
+    except ValueError:
+        bound, source = None, "an unreadable DECPOMDP_MEMORY_LIMIT"
+    limit = "no limit" if bound is None else f"{format_bytes(bound)}, {source}"
+    return (f"out of memory{f' ({exc})' if str(exc) else ''}: the system has less memory free than the memory limit "
+            f"lets the estimates use ({limit}); set DECPOMDP_MEMORY_LIMIT to what is free (e.g. 2G) and every "
+            "estimated allocation is refused at once, with its size; if that limit is already below what is free, "
+            "this allocation had no estimate: please report it")
+
+
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("decpomdp: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     with warnings.catch_warnings():
         warnings.showwarning = _plain_warnings(args.command, warnings.showwarning)
         try:
@@ -724,8 +831,7 @@ def main(argv=None) -> int:
             print(f"decpomdp {args.command}: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED
         except MemoryError as exc:
-            print(f"decpomdp {args.command}: error: out of memory ({exc or 'no details'}); lower "
-                  f"DECPOMDP_MEMORY_LIMIT so that estimates refuse such work before it starts", file=sys.stderr)
+            print(f"decpomdp {args.command}: error: {_out_of_memory(exc)}", file=sys.stderr)
             return EXIT_INPUT
         except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
             message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc

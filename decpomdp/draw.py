@@ -27,6 +27,7 @@ import numpy as np
 from .controllers import FSC, Mealy
 from .controllers.periodic import periodic_width
 from .dbn import base_name, is_next
+from .files import check_memory
 from .plot import figure, save_figure
 
 #: Default picture size of a DBN in pixels (None: as large as its layout needs), and resolution.
@@ -34,6 +35,31 @@ DBN_SIZE = None
 DEFAULT_DPI = 100
 #: Edges and actions below this probability are left out of controller pictures.
 DEFAULT_THRESHOLD = 0.01
+#: The most nodes and edges one picture draws: beyond, a drawing takes minutes and is unreadable.
+MAX_DRAWN = 2000
+#: Bytes of memory per drawn node or edge (its patches, text and the renderer's paths), at most.
+DRAWN_BYTES = 50_000
+
+
+def check_drawing(elements: int, what: str) -> None:
+    """Refuse, before anything is drawn, a picture of more than :data:`MAX_DRAWN` nodes and edges
+    (or one past the memory limit), with what to do instead: the DOT text, which Graphviz lays
+    out at any size.
+
+    Examples
+    --------
+    >>> check_drawing(5000, "the controllers of policy.json")
+    Traceback (most recent call last):
+    ...
+    ValueError: the controllers of policy.json: 5,000 nodes and edges to draw, more than 2,000 in one picture; write DOT instead (-o FILE.dot, or policy_dot/dbn_dot) and lay it out with Graphviz (sfdp -Tpng FILE.dot), or raise --threshold
+    """
+    check_memory(DRAWN_BYTES * elements, f"{what}: a picture of {elements:,} nodes and edges",
+                 "write DOT instead (-o FILE.dot)")
+    if elements > MAX_DRAWN:
+        raise ValueError(f"{what}: {elements:,} nodes and edges to draw, more than {MAX_DRAWN:,} in one picture; "
+                         "write DOT instead (-o FILE.dot, or policy_dot/dbn_dot) and lay it out with Graphviz "
+                         "(sfdp -Tpng FILE.dot), or raise --threshold")
+
 #: Font sizes in points: node and edge labels, headers.
 NODE_FONT, EDGE_FONT, HEADER_FONT = 10.0, 8.5, 11.0
 #: Edge labels wrap after this many characters.
@@ -318,6 +344,7 @@ def draw_dbn(model, path=None, *, size=DBN_SIZE, dpi: int = DEFAULT_DPI):
     from matplotlib.patches import FancyArrowPatch
 
     g = dbn_graph(model)
+    check_drawing(g.number_of_nodes() + g.number_of_edges(), f"the two-slice DBN of {model.name}")
     grid = dbn_layout(g)
     fig = figure(size or (100, 100), dpi)
     meter = _Meter(fig)
@@ -764,6 +791,8 @@ def draw_policy(policy, path=None, *, model=None, threshold: float = DEFAULT_THR
 
     for i, c in enumerate(policy.controllers):
         _check_drawable(c, i)
+    check_drawing(sum(c.size + int(np.count_nonzero(c.lam >= threshold)) for c in policy.controllers),
+                  "the policy's controllers")
     fig = figure(size or (100, 100), dpi)
     meter = _Meter(fig)
     panels = []
@@ -787,7 +816,7 @@ def draw_policy(policy, path=None, *, model=None, threshold: float = DEFAULT_THR
     legend_pt = meter.size(legend, EDGE_FONT)[1] + 14
     if size is None:
         _set_points(fig, total_w, total_h + legend_pt)
-    fig_w, fig_h = fig.get_figwidth() * 72, fig.get_figheight() * 72
+    fig_h = fig.get_figheight() * 72
     bottom = legend_pt / fig_h
     room_w, room_h = 1.0, 1.0 - bottom
     scales = []

@@ -8,11 +8,11 @@ result file know nothing of what a planner does.
 """
 
 from .checkpoint import DEFAULT_CHECKPOINT_EVERY, Checkpoint, CheckpointError, Checkpointer, load_checkpoint
-from .document import read_result, result_document, result_runs, write_result
+from .document import check_result, read_result, result_document, result_runs, write_result
 from .restarts import restart_seed, restart_seeds, run_restart, start_policy
 from .results import SolveResult
 from .schedules import SCHEDULES, RestartStart, algorithm_names, describe_restart, schedule_for
-from .settings import TIME_LIMIT_RESTARTS, Execution, Settings, SettingsError
+from .settings import RESUME_FREE, TIME_LIMIT_RESTARTS, Execution, Settings, SettingsError
 from .solve import resume, solve
 
 __all__ = [
@@ -21,6 +21,7 @@ __all__ = [
     "Checkpointer",
     "DEFAULT_CHECKPOINT_EVERY",
     "Execution",
+    "RESUME_FREE",
     "RestartStart",
     "SCHEDULES",
     "Settings",
@@ -28,6 +29,7 @@ __all__ = [
     "SolveResult",
     "TIME_LIMIT_RESTARTS",
     "algorithm_names",
+    "check_result",
     "describe_restart",
     "load_checkpoint",
     "read_result",
