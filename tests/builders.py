@@ -1,6 +1,7 @@
 """Builders shared by several test modules."""
 
 import numpy as np
+import pytest
 
 from decpomdp.controllers import Controller
 from decpomdp.dbn import Factor
@@ -39,3 +40,12 @@ def random_flat_model(rng, n_agents=3, states=3, actions=2, observations=2):
         A + (states,) + (observations,) * n_agents)
     return from_joint_tables("random", states, agents, rng.dirichlet(np.ones(states)), T, O,
                              rng.normal(size=(states,) + A), discount=0.9)
+
+
+def fast_first(cases, keep: int = 1) -> list:
+    """Parameter sets for ``pytest.mark.parametrize`` of which the first ``keep`` stay in the fast
+    tier (``-m "not slow"``) and the others are marked slow: a check runs once on its smallest
+    case there, and on every case in the full suite."""
+    cases = list(cases)
+    return cases[:keep] + [pytest.param(*(c if isinstance(c, tuple) else (c,)), marks=pytest.mark.slow)
+                           for c in cases[keep:]]

@@ -27,6 +27,7 @@ def monotone(history):
     return all(b >= a - 1e-12 * abs(a) for a, b in zip(L, L[1:]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec,nodes", [("dectiger", 2), ("meeting:3", 2), ("sensors-5P", 2)])
 def test_accelerate_none_is_the_plain_em_loop_bit_for_bit(spec, nodes):
     """E-step, M-step, E-step, ...: with the engine's own state carried along
@@ -46,6 +47,7 @@ def test_accelerate_none_is_the_plain_em_loop_bit_for_bit(spec, nodes):
     assert [(h.e_steps, h.m_steps) for h in r.history] == [(k + 1, k) for k in range(31)]
 
 
+@pytest.mark.slow
 def test_squarem_needs_fewer_e_steps_to_the_plain_likelihood_and_stays_monotone():
     m = dp.models.recycling_robots()
     start = dp.random_policy(m, 2, seed=0)
@@ -62,6 +64,7 @@ def test_squarem_needs_fewer_e_steps_to_the_plain_likelihood_and_stays_monotone(
     assert fast.state.accel_state["step_max"] > 1.0  # it did extrapolate with long steps
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["tied", "factored"])
 def test_squarem_works_for_any_controller_structure(kind):
     m = dp.models.dectiger(3) if kind == "tied" else dp.models.dectiger()
@@ -81,6 +84,7 @@ def test_squarem_works_for_any_controller_structure(kind):
 
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), nodes=st.integers(1, 3))
 def test_squarem_is_monotone_on_random_three_agent_models(seed, nodes):
@@ -99,6 +103,7 @@ def test_projection_cuts_negatives_and_keeps_distributions():
     assert q.nu.tolist() == [0.7, 0.3] and np.allclose(q.lam, 0.5)
 
 
+@pytest.mark.slow
 def test_an_accelerated_solve_resumes_from_its_checkpoint_bit_for_bit(tmp_path):
     m = dp.models.dectiger()
     fields = dict(nodes=3, restarts=2, seed=4, max_iter=300, tol=-1.0, accelerate="squarem")
@@ -120,6 +125,7 @@ def test_an_accelerated_solve_resumes_from_its_checkpoint_bit_for_bit(tmp_path):
     assert_same_policy(again.policy, full.policy)
 
 
+@pytest.mark.slow
 def test_parallel_accelerated_restarts_equal_the_sequential_ones():
     m = dp.models.broadcast_channel()
     fields = dict(nodes=2, restarts=2, seed=1, max_iter=120, accelerate="squarem")

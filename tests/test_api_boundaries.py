@@ -119,6 +119,7 @@ def test_evaluate_takes_the_policy_files_discount_where_the_models_is_one(tmp_pa
 
 
 # -- Ctrl-C while the package is still being imported --------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("delay", [0.0, 0.05, 0.15])
 def test_ctrl_c_during_the_imports_ends_quietly(delay):
     """The console script's code (``from decpomdp_launch import main; sys.exit(main())``), stopped

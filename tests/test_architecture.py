@@ -90,6 +90,7 @@ def third_party_imports(path: Path):
             yield name.split(".")[0], node.lineno, id(node) in top
 
 
+@pytest.mark.slow
 def test_heavy_packages_load_only_when_used():
     """scipy and networkx only through decpomdp.lazy.lazy_module; the optional extras only inside
     the functions that use them (their ImportError names the extra)."""
@@ -106,6 +107,7 @@ def test_heavy_packages_load_only_when_used():
     assert not wrong, "; ".join(wrong)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("module", ["decpomdp", "decpomdp.cli"])
 def test_importing_the_package_loads_none_of_the_heavy_packages(module):
     from decpomdp.lazy import HEAVY, OPTIONAL
@@ -116,11 +118,13 @@ def test_importing_the_package_loads_none_of_the_heavy_packages(module):
     assert done.stdout.strip() == "[]", f"import {module} loaded {done.stdout.strip()}"
 
 
+@pytest.mark.slow
 def test_every_module_is_in_a_layer():
     unknown = [m for m in graph() if len(m.split(".")) > 1 and m.split(".")[1] not in LAYERS]
     assert not unknown, f"modules outside the layers: {unknown}"
 
 
+@pytest.mark.slow
 def test_no_import_cycles():
     cycles = list(nx.simple_cycles(graph()))
     assert not cycles, "import cycles: " + "; ".join(" -> ".join(c + [c[0]]) for c in cycles[:5])
@@ -131,6 +135,7 @@ def upward_imports(g: nx.DiGraph) -> list:
     return [f"{a} -> {b} (line {d['line']})" for a, b, d in g.edges(data=True) if layer(b) > layer(a)]
 
 
+@pytest.mark.slow
 def test_imports_point_down_and_sit_at_module_level():
     g = graph()
     upward = upward_imports(g)
@@ -139,6 +144,7 @@ def test_imports_point_down_and_sit_at_module_level():
     assert not lazy, "imports inside functions: " + ", ".join(lazy)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("importer,imported", [
     ("decpomdp.em.run", "decpomdp.planners.base"),        # EM must not know the planners
     ("decpomdp.planners.periodic", "decpomdp.solver.schedules"),  # nor a planner the solver
@@ -153,6 +159,7 @@ def test_an_import_across_the_folders_in_the_wrong_direction_is_caught(importer,
     assert upward_imports(g) == [f"{importer} -> {imported} (line 1)"]
 
 
+@pytest.mark.slow
 def test_the_graph_sees_known_edges():
     """The walker itself: relative and absolute imports of modules and of names resolve to modules."""
     g = graph()

@@ -96,6 +96,7 @@ def test_side_by_side_stops_starting_rounds_past_the_budget():
     assert 2 <= len(order) < 10
 
 
+@pytest.mark.slow
 def test_a_sleeping_call_takes_wall_time_but_almost_no_cpu_time():
     t = harness.timed(time.sleep, 0.2)
     assert t.wall >= 0.2
@@ -104,6 +105,7 @@ def test_a_sleeping_call_takes_wall_time_but_almost_no_cpu_time():
     assert times.median_wall >= 0.05 and times.median_cpu < 0.02
 
 
+@pytest.mark.slow
 def test_importing_the_harness_sets_the_thread_variables_unless_set():
     probe = ("import sys; sys.path.insert(0, 'benchmarks'); import harness, os, json; "
              "print(json.dumps([{v: os.environ.get(v) for v in harness.THREAD_VARIABLES}, 'numpy' in sys.modules, "
@@ -121,6 +123,7 @@ def test_importing_the_harness_sets_the_thread_variables_unless_set():
     assert command == "OPENBLAS_NUM_THREADS=4 python benchmarks/x.py --quick"  # the command says so
 
 
+@pytest.mark.slow
 def test_jobs_run_in_processes_side_by_side_or_each_in_a_fresh_one():
     seen = []
     results = harness.in_processes(pow, [(2, 3), (3, 2), (2, 5)], workers=2, on_result=lambda job, r: seen.append(r))
@@ -180,6 +183,7 @@ def run_script(*args, timeout=60):
                           timeout=timeout)
 
 
+@pytest.mark.slow
 def test_a_timing_script_quick_mode_writes_its_results(tmp_path):
     out = run_script(BENCHMARKS / "evaluation_speed.py", "--quick", "--out", tmp_path)
     assert out.returncode == 0, out.stderr
@@ -190,6 +194,7 @@ def test_a_timing_script_quick_mode_writes_its_results(tmp_path):
     assert (tmp_path / "evaluation_speed.md").read_text().startswith("# Exact evaluation")
 
 
+@pytest.mark.slow
 def test_the_behaviour_fingerprint_quick_mode_reads_the_committed_file():
     out = run_script(BENCHMARKS / "behaviour.py", "--quick", "--compare", RESULTS / "behaviour-before-planners.json")
     assert out.returncode == 0, out.stdout + out.stderr

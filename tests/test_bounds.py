@@ -21,6 +21,7 @@ from decpomdp.models import joint_tables
 from decpomdp.models.flat import from_joint_tables, make_agents
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec", ["dectiger", "broadcast", "recycling", "meeting", "dectiger:3"])
 def test_bounds_lie_above_every_policy_and_in_order(spec):
     m = dp.models.get(spec)

@@ -28,6 +28,7 @@ def _rows(run):
     return [(r.iteration, r.likelihood, r.value, r.e_steps, r.m_steps, r.phase) for r in run.history]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_an_old_checkpoint_resumes_to_the_uninterrupted_solve(name, tmp_path):
     path = tmp_path / name

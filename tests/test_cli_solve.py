@@ -57,6 +57,7 @@ def same_tables(t, policy):
                for (nu, pi, lam), c in zip(t, policy.controllers))
 
 
+@pytest.mark.slow
 def test_sigint_mid_run_writes_the_best_policy_reported(tmp_path):
     # Runs long enough (about a second each) that the signal lands mid-run however fast EM is.
     proc = start_solve("dectiger", "--nodes", "4", "--restarts", "50", "--tol", "-1", "--max-iter", "3000",
@@ -82,6 +83,7 @@ def test_sigint_mid_run_writes_the_best_policy_reported(tmp_path):
     assert len(doc["runs"][1]["history"]["value"]) > 60
 
 
+@pytest.mark.slow
 def test_sigterm_then_resume_continues_the_uninterrupted_trajectory(tmp_path):
     # Runs that cannot finish before the signal (10^8 iterations, never stopped by
     # the tolerance): the signal lands mid-run by construction, however fast EM
@@ -166,6 +168,7 @@ def test_exit_statuses_are_documented():
     assert f"{cli.EXIT_INPUT}    bad input" in text
 
 
+@pytest.mark.slow
 def test_workers_and_scheduler_give_the_sequential_policy(tmp_path, capsys):
     args = ["solve", "dectiger", "--nodes", "2", "--restarts", "4", "--max-iter", "30", "--tol", "-1", "--quiet"]
     assert run_main(args + ["--out", tmp_path / "seq.json"], capsys)[0] == 0
@@ -190,6 +193,7 @@ def assert_picture(path, width, height):
     assert 0.01 < np.mean(np.any(rgb < 0.95, axis=-1)) < 0.9 and rgb.std() > 0.05
 
 
+@pytest.mark.slow
 def test_result_file_plot_and_draw(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     result = tmp_path / "r.json"

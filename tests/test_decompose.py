@@ -20,6 +20,7 @@ def load_nd(problems, name):
         return dp.load(problems / "ndpomdp" / f"{name}.ndpomdp", discount=0.9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SMALL)
 def test_decomposed_counts_equal_joint(problems, name):
     m = load_nd(problems, name)
@@ -35,6 +36,7 @@ def test_decomposed_counts_equal_joint(problems, name):
     assert dp.evaluate(m, policy) == pytest.approx(exact, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_em_trajectories_match(problems):
     m = load_nd(problems, "example4_3-1")
     start = dp.random_policy(m, nodes=2, seed=2)

@@ -38,6 +38,7 @@ def dense_reference(model, policy) -> float:
     return sum(dp.evaluate(c.model, c.policy(policy), method="dense") for c in components(model, policy))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gamma", DISCOUNTS)
 @pytest.mark.parametrize("name", DPOMDP + NDPOMDP + ["firefighting:3"])
 def test_exact_values_equal_the_dense_reference_at_every_discount(problems, name, gamma):
@@ -49,6 +50,7 @@ def test_exact_values_equal_the_dense_reference_at_every_discount(problems, name
         assert value == pytest.approx(reference, rel=1e-8, abs=1e-300), (name, gamma, nodes, dp.plan(model, policy).name)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gamma", DISCOUNTS)
 @pytest.mark.parametrize("name", DPOMDP + NDPOMDP + ["firefighting:3"])
 def test_em_runs_monotone_at_every_discount(problems, name, gamma):

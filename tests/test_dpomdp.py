@@ -73,6 +73,7 @@ VALID_TO = "T: * :\nidentity\nO: * :\nuniform\n"
 
 # -- the benchmark files ---------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_every_benchmark_file_loads_with_published_sizes(problems):
     names = {p.name[: -len(".dpomdp")] for p in valid_files(problems)}
     assert set(SIZES) <= names
@@ -142,6 +143,7 @@ def test_rewards_that_depend_on_the_next_state_become_expectations(problems, nam
     assert len(np.unique(R)) > 2  # ... so the expectation varies with (s, ja)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".dpomdp", ".dpomdp.gz"])
 def test_round_trip_is_exact_for_every_file(problems, tmp_path, suffix):
     for path in valid_files(problems):
@@ -698,6 +700,7 @@ def test_cli_info_with_discount_and_bad_file(problems, tmp_path, capsys):
     assert "example.dpomdp:" in err and "out of range" in err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["Mars", "fireFighting_2_3_3"])
 def test_large_files_parse_in_under_two_seconds(problems, name):
     import time

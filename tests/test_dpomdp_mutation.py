@@ -86,6 +86,7 @@ def check_mutant(tmp_path, text):
     assert time.perf_counter() - start < 5.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SMALL_FILES)
 def test_mutated_files_load_or_raise_parse_errors(problems, tmp_path, name):
     lines = read_lines(problems, name)

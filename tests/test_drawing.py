@@ -136,6 +136,7 @@ DBN_MODELS = {"dectiger": dp.models.dectiger, "three-sites": three_sites,
               **{f"edge case: {k}": (lambda k=k: EDGE_CASES[k]) for k in EDGE_CASES}}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(DBN_MODELS))
 def test_no_label_of_a_dbn_covers_a_node_or_another_label(name):
     model = DBN_MODELS[name]()
@@ -183,6 +184,7 @@ POLICIES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(POLICIES))
 def test_no_label_of_a_controller_covers_a_node_or_another_label(name):
     policy, model = POLICIES[name]()
@@ -195,6 +197,7 @@ def test_no_label_of_a_controller_covers_a_node_or_another_label(name):
     assert len(labels) == sum(c.size for c in policy.controllers) + pairs
 
 
+@pytest.mark.slow
 def test_the_dectiger_gallery_policy_reads(tiger_pipeline):
     model = dp.models.dectiger()
     assert [c.size for c in tiger_pipeline.controllers] == [9, 9]

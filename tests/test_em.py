@@ -36,6 +36,7 @@ def test_paper_series_messages_converge_to_exact():
     assert truncated == pytest.approx(exact, abs=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["dense", "series"])
 def test_theorem1_value_equals_exact_evaluation(method):
     for n_agents, seed in [(2, 0), (3, 1)]:

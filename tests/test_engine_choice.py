@@ -26,6 +26,7 @@ def factored_uses(monkeypatch):
     return used
 
 
+@pytest.mark.slow
 def test_every_evaluation_of_a_pipeline_solve_uses_the_user_s_clusters(factored_uses):
     m = dp.models.firefighting(3)  # a fresh model: plans are kept per model
     r = dp.solve(m, method="factored", clusters=CLUSTERS, nodes=2, restarts=4, max_iter=5, seed=0, episodes=0)
@@ -36,6 +37,7 @@ def test_every_evaluation_of_a_pipeline_solve_uses_the_user_s_clusters(factored_
     assert {clusters for _, clusters in factored_uses} == {AS_PLANNED}
 
 
+@pytest.mark.slow
 def test_the_reported_value_is_evaluate_s_with_the_user_s_clusters():
     """Where the automatic engine is the factored one, a solve reports the value of its policy
     with the clusters it was given, which decpomdp evaluate --clusters repeats."""

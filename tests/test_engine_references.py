@@ -30,7 +30,7 @@ from decpomdp.inference.messages import linear_messages
 from decpomdp.inference.policy_network import compile_network
 from decpomdp.models.flat import from_joint_tables, make_agents
 from decpomdp.models.builtins.sensors import sensor_network
-from builders import assert_counts_close, factored_node_controller
+from builders import assert_counts_close, factored_node_controller, fast_first
 from references import Enumeration, flat_controller
 
 REPO = Path(__file__).resolve().parent.parent
@@ -90,7 +90,7 @@ def acting_agents(model):
     return [tuple(i for i, a in enumerate(model.agents) if a.action.name in r.inds) for r in model.rewards]
 
 
-@pytest.mark.parametrize("name", ["custom example", "sensors 3-cycle", "random-ndpomdp:3"])
+@pytest.mark.parametrize("name", fast_first(["custom example", "sensors 3-cycle", "random-ndpomdp:3"]))
 def test_decomposed_engine_by_itself_equals_the_whole_network(name):
     m = nd_model(name)
     policy = dp.random_policy(m, nodes=2, seed=3)
@@ -144,7 +144,7 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("case", fast_first(CASES, keep=2))
 def test_counts_are_theta_times_the_derivative_of_the_likelihood(case):
     build, make_policy, method, by_itself = CASES[case]
     m = build()
@@ -192,6 +192,7 @@ def lumped(small, sizes, rng):
     return FSC(nu, pi, lam), classes, w
 
 
+@pytest.mark.slow
 def test_series_engine_above_the_dense_limit_equals_a_lumped_reference():
     m = dp.models.dectiger()
     rng = np.random.default_rng(11)
@@ -222,6 +223,7 @@ def _series_and_exact_messages(m, policy):
     return series, exact
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec,nodes", [("dectiger", 2), ("dectiger:3", (1, 2, 3)), ("recycling", 3),
                                         ("firefighting:2", 2)])
 def test_series_messages_are_the_exact_ones_within_the_truncation_bound(spec, nodes):

@@ -181,6 +181,7 @@ def test_restart_k_starts_from_the_kth_seed_child_whatever_the_number_of_restart
 
 
 # -- parallel restarts ---------------------------------------------------------------
+@pytest.mark.slow
 def test_local_processes_give_the_sequential_result(reference):
     seen = []
     r = solve(MODEL, **SMALL, workers=2, callback=lambda k, rec, pol: seen.append((k, rec.iteration, pol)))
@@ -192,6 +193,7 @@ def test_local_processes_give_the_sequential_result(reference):
     assert all(pol is None for _, _, pol in seen)
 
 
+@pytest.mark.slow
 def test_interrupted_parallel_solve_resumes_to_the_sequential_result(tmp_path):
     # Long runs, so that the interruption surely lands before any restart ends
     # (records reach the caller in batches; 60-iteration runs could all finish first).
@@ -217,6 +219,7 @@ def test_interrupted_parallel_solve_resumes_to_the_sequential_result(tmp_path):
     assert [run.value for run in again.runs] == [run.value for run in reference.runs]
 
 
+@pytest.mark.slow
 def test_eight_restarts_on_a_dask_local_cluster_give_the_sequential_result():
     distributed = pytest.importorskip("distributed", reason="dask[distributed] is not installed "
                                                             "(pip install 'decpomdp[distributed]')")
@@ -287,6 +290,7 @@ def test_result_plot_marks_where_a_restart_changes_phase(tmp_path):
     assert "em begins" in legend
 
 
+@pytest.mark.slow
 def test_dbn_and_controller_pictures_and_dot(tmp_path, reference):
     pytest.importorskip("matplotlib")
     from decpomdp.draw import dbn_dot, dbn_graph, draw_dbn, draw_policy, policy_dot
@@ -387,6 +391,7 @@ def test_an_anchor_changes_the_rounding_not_the_e_step(problems):
             np.testing.assert_allclose(mine[name], value, rtol=0, atol=1e-9 * np.abs(value).max())
 
 
+@pytest.mark.slow
 def test_workers_give_the_sequential_policy_bit_for_bit_on_box_pushing(problems):
     """Restarts in spawned processes get pickled models; a table's memory layout
     decides the summation order, so factors are kept in C order (a transposed

@@ -140,6 +140,7 @@ def firefighting():
     return m, policy, plan.engine.clusters
 
 
+@pytest.mark.slow
 def test_the_reference_is_the_engine_s_likelihood(firefighting):
     m, policy, clusters = firefighting
     assert len(clusters) > 1  # a real approximation: the exact likelihood differs
@@ -149,6 +150,7 @@ def test_the_reference_is_the_engine_s_likelihood(firefighting):
     assert abs(engine - dp.e_step(m, policy, method="dense").likelihood) > 1e-4
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("table", [0, 1, 2], ids=["nu", "pi", "lam"])
 def test_counts_are_the_derivatives_along_directions_off_the_simplex(firefighting, table):
     """For a direction ``theta * u`` (u random, not summing to zero in a row), the reference's

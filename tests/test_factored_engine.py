@@ -25,7 +25,7 @@ from decpomdp.em import m_step
 from decpomdp.inference import reward_scale
 from decpomdp.inference.clusters import ClusterError, check_clusters, default_clusters, parse_clusters
 from decpomdp.inference.engines.factored import EXACT_LIMIT, FactoredEngine, forward_steps
-from builders import assert_counts_close
+from builders import assert_counts_close, fast_first
 
 GAMMA = 0.9
 
@@ -44,7 +44,7 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("name,nodes,kind", CASES)
+@pytest.mark.parametrize("name,nodes,kind", fast_first(CASES))
 def test_one_cluster_of_everything_equals_the_dense_engine(name, nodes, kind):
     m = dp.models.get(name)
     for seed in range(2):
@@ -70,6 +70,7 @@ def test_default_clusters_follow_the_agents_actions():
     assert [c[0] for c in clusters] == names and all(len(c) == 2 for c in clusters)
 
 
+@pytest.mark.slow
 def test_finer_clusters_keep_normalised_marginals_and_feed_the_m_step():
     m = dp.models.firefighting(3)
     pol = dp.random_policy(m, 2, seed=3)
@@ -104,6 +105,7 @@ def _directional(net, tables, kind, j, index, other, span, eps=1e-6):
     return (at(1) - at(-1)) / (2 * eps)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,clusters", [("firefighting:3", None), ("firefighting:3", [["h1", "h2", "1", "2"],
                                                                                         ["h3", "h4", "3"]]),
                                            ("recycling-team:3", None)])
@@ -129,6 +131,7 @@ def test_counts_are_theta_times_the_derivative_of_the_approximate_likelihood(nam
     assert checked >= 3 * len(tables["step"])
 
 
+@pytest.mark.slow
 def test_em_raises_the_approximate_likelihood_every_iteration():
     m = dp.models.firefighting(3)
     pol = dp.random_policy(m, 2, seed=1)
@@ -144,6 +147,7 @@ def test_em_raises_the_approximate_likelihood_every_iteration():
     assert likelihoods[-1] > likelihoods[0] + 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("houses", [2, 3, 4])
 def test_approximate_values_are_close_to_exact_on_small_fire_fighting(houses):
     m = dp.models.firefighting(houses)
@@ -155,6 +159,7 @@ def test_approximate_values_are_close_to_exact_on_small_fire_fighting(houses):
         assert abs(approx - exact) <= 0.05 * abs(exact), (seed, approx, exact)
 
 
+@pytest.mark.slow
 def test_the_plan_picks_the_factored_engine_past_the_exact_bound_and_says_why():
     small = dp.models.firefighting(5)
     verdict = FactoredEngine.assess(small, dp.random_policy(small, 2, seed=0))
@@ -177,6 +182,7 @@ def test_the_plan_picks_the_factored_engine_past_the_exact_bound_and_says_why():
     assert joint.engine.value(pol2, reward_scale(tiny, GAMMA)) == pytest.approx(dp.evaluate(tiny, pol2), abs=1e-10)
 
 
+@pytest.mark.slow
 def test_monte_carlo_agrees_with_the_approximate_value_where_the_exact_engines_do_not_fit():
     m = dp.models.firefighting(6)
     pol = dp.planners.baseline_policy(m)
@@ -200,6 +206,7 @@ def test_bad_clusters_are_refused_with_the_name(clusters, message):
         check_clusters(m, pol, clusters)
 
 
+@pytest.mark.slow
 def test_cli_solve_prints_the_engine_and_writes_the_estimate(tmp_path, capsys):
     out = tmp_path / "ff6.json"
     assert main(["solve", "firefighting:6", "--nodes", "2", "--restarts", "1", "--max-iter", "3",
@@ -228,6 +235,7 @@ def test_cli_solve_prints_the_engine_and_writes_the_estimate(tmp_path, capsys):
     assert "approximate value" in text.err
 
 
+@pytest.mark.slow
 def test_cli_evaluate_forces_the_engine_and_adds_a_monte_carlo_line(tmp_path, capsys):
     m = dp.models.firefighting(2)
     pol = dp.random_policy(m, 2, seed=0)
@@ -269,6 +277,7 @@ def test_settings_keep_clusters_and_episodes_and_old_files_simulate_nothing():
         dp.Settings(episodes=-1)
 
 
+@pytest.mark.slow
 def test_exact_solves_simulate_nothing_and_say_exact(tmp_path):
     m = dp.models.firefighting(2)
     r = dp.solve(m, nodes=2, restarts=1, max_iter=3, method="factored")

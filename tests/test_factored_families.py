@@ -176,6 +176,7 @@ def test_random_ndpomdp_unchanged():
     assert np.array_equal(m.initial[0].data, rng.dirichlet(np.ones(2)))
 
 
+@pytest.mark.slow
 def test_uncoupled_random_model_matches_the_decomposed_engine():
     """coupling = 0: constant along the neighbour axes.  Dropping them gives a transition-independent
     model that the plan decomposes; its value equals the coupled declaration's joint value."""
@@ -212,6 +213,7 @@ def test_random_coupled_refuses_bad_parameters():
 FAMILIES = ["recycling-team", "random-coupled", "firefighting"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", FAMILIES)
 @pytest.mark.parametrize("n", [3, 4])
 def test_locality_fails(family, n):
@@ -229,6 +231,7 @@ def test_locality_fails_on_rings_and_two_robots():
         assert "can be influenced by the whole model" in p.passed_over[0][1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", FAMILIES)
 def test_engines_and_reference_agree_on_two_agents(family):
     m = dp.models.get(f"{family}:2")
@@ -238,6 +241,7 @@ def test_engines_and_reference_agree_on_two_agents(family):
             assert dp.evaluate(m, pol, method=method) == pytest.approx(ref, abs=1e-8), method
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec", ["recycling-team:3", "recycling-team:4", "random-coupled:3", "random-coupled:4",
                                   "firefighting:3"])
 def test_dense_and_sparse_agree(spec):
@@ -246,6 +250,7 @@ def test_dense_and_sparse_agree(spec):
         assert dp.evaluate(m, pol, method="sparse") == pytest.approx(dp.evaluate(m, pol, method="dense"), abs=1e-8)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec", ["recycling-team:3", "random-coupled:3", "firefighting:3"])
 def test_monte_carlo_agrees_with_exact_values(spec):
     m = dp.models.get(spec)
@@ -264,6 +269,7 @@ EXPECTED = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", FAMILIES)
 def test_baselines_beat_the_uniform_random_policy(family):
     for n, want_base, want_uniform in zip((2, 3, 4), *EXPECTED[family]):

@@ -19,6 +19,7 @@ DOCS = Path(__file__).resolve().parent.parent / "docs"
 PAGES = [DOCS / "index.rst"] + sorted((DOCS / "user_guide").glob("*.rst"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(DOCS)))
 def test_python_examples_are_doctests_that_pass(page, monkeypatch, tmp_path):
     text = page.read_text()
@@ -49,6 +50,7 @@ def transcripts():
                 yield pytest.param(lines, id=f"{page.name}: {lines[0][2:40]}")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lines", list(transcripts()))
 def test_command_line_transcripts_are_what_the_command_prints(lines, capsys):
     argv = shlex.split(lines[0][len("$ decpomdp "):])

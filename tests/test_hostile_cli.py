@@ -283,6 +283,7 @@ def test_a_policy_saved_with_another_discount_says_so(capsys, tmp_path):
 
 # -- item 18: broken pipes and Ctrl-C ------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_closed_pipe_ends_quietly():
     read, write = os.pipe()
     os.close(read)  # the reader is gone before anything is written, as after `| head -1`

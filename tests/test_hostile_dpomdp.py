@@ -73,6 +73,7 @@ HUGE = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(HUGE))
 def test_huge_declared_sizes_are_refused_before_anything_is_built(tmp_path, case):
     old, new, line = HUGE[case]
@@ -136,6 +137,7 @@ def test_check_memory_names_estimate_limit_variable_and_advice():
     assert issubclass(dp.ResourceError, ValueError) and dp.ResourceError is ResourceError
 
 
+@pytest.mark.slow
 def test_reward_tables_that_grow_with_the_observations_are_checked(tmp_path):
     # A reward depending on the joint observation needs |JA| |S|^2 |JO| floats: here
     # 4 x 300^2 x 40000 x 8 bytes = 107 GiB, while T and O (4 x 300 x 300, 4 x 300 x 40000) fit.
@@ -294,6 +296,7 @@ def test_the_strict_name_checker_finds_what_madp_refuses():
 SAVE_LIMIT = "256M"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(BUILTINS))
 def test_saved_builtins_use_strict_names_and_read_back_exactly(tmp_path, name):
     m = BUILTINS[name]()

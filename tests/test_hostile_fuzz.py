@@ -24,6 +24,8 @@ code, random seeds) and prints the counts.
 
 from __future__ import annotations
 
+import pytest
+
 import argparse
 import copy
 import hashlib
@@ -312,6 +314,7 @@ def run_child(cases, seed=None, timeout=600):
     return done.returncode, stats, done.stderr
 
 
+@pytest.mark.slow
 def test_mutated_files_are_read_or_refused_clearly_under_a_memory_limit(problems):
     start = time.perf_counter()
     status, stats, err = run_child(SUITE_CASES, timeout=300)

@@ -21,6 +21,8 @@ runs the long version and prints the counts.
 
 from __future__ import annotations
 
+import pytest
+
 import hashlib
 import io
 import json
@@ -351,6 +353,7 @@ def run_child(cases: int, seed=None, timeout=600):
     return done.returncode, stats, done.stderr
 
 
+@pytest.mark.slow
 def test_hostile_command_lines_exit_0_or_2_and_never_destroy_an_input():
     status, stats, err = run_child(SUITE_CASES, timeout=900)
     assert status == 0, err[-4000:]

@@ -76,6 +76,7 @@ def solve_arguments(draw):
     return argv
 
 
+@pytest.mark.slow
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(argv=solve_arguments(), model=st.sampled_from(["dectiger", "recycling", "broadcast:2", "meeting:x",
                                                         "firefighting:2", "nosuchmodel"]))
@@ -134,6 +135,7 @@ def mutated(draw, doc):
     return doc
 
 
+@pytest.mark.slow
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_mutated_checkpoints_resume_or_are_refused(tmp_path_factory, capsys, checkpoint_doc, data):

@@ -7,6 +7,7 @@ values.  Timings are checked in a child process with a generous limit, so
 that a regression fails instead of running for hours.
 """
 
+import pytest
 import subprocess
 import sys
 
@@ -35,6 +36,7 @@ def test_partition_cells_searches_each_component_once(monkeypatch):
     assert parts[-1] == [(55, 56)]
 
 
+@pytest.mark.slow
 def test_a_chain_of_20000_sensors_builds_within_a_minute():
     code = ("import time; from decpomdp.models import get; t = time.perf_counter(); m = get('sensors-chain:20000'); "
             "print(m.n_agents, len(m.states), len(m.rewards), round(time.perf_counter() - t, 1))")

@@ -20,6 +20,7 @@ def run_main(argv, capsys):
 
 
 # -- 2: sizes estimated before anything is allocated ---------------------------------------
+@pytest.mark.slow
 def test_huge_controllers_are_refused_with_the_estimate_before_allocating(capsys, monkeypatch):
     monkeypatch.setenv("DECPOMDP_MEMORY_LIMIT", "1G")
     m = dp.models.recycling_robots()

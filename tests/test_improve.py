@@ -19,6 +19,7 @@ from decpomdp.inference import reference_value, reward_scale
 
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), n_agents=st.integers(2, 3), nodes=st.integers(1, 3),
        deterministic=st.booleans())
@@ -95,6 +96,7 @@ def test_the_improve_algorithm_returns_at_least_em_and_says_what_ran():
         assert all(y >= x - 1e-12 for x, y in zip(L, L[1:]))
 
 
+@pytest.mark.slow
 def test_the_time_limit_stops_the_solve_with_the_best_policy(tmp_path, capsys):
     out = tmp_path / "best.json"
     began = time.perf_counter()

@@ -68,6 +68,7 @@ def _mealy_policy(m, nodes, seed):
 # -- the encoding -----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(MODELS))
 @pytest.mark.parametrize("nodes", [1, 2])
 def test_value_equals_the_moore_expansion_and_the_reference(name, nodes):
@@ -101,6 +102,7 @@ def test_the_start_row_gives_recycling_its_best_known_value_with_one_node():
     assert dp.evaluate(m, reflex(first=1)) == pytest.approx(31.496062992, abs=1e-8)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["dectiger", "random-3-agents"])
 def test_from_fsc_acts_as_the_fsc(name):
     m = MODELS[name]()
@@ -164,6 +166,7 @@ def test_random_policy_kinds():
 # -- engines and EM ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_engines_give_the_same_counts(name):
     m = MODELS[name]()
@@ -190,6 +193,7 @@ def test_the_plan_picks_the_sparse_engine_for_mealy_controllers_on_meeting_3():
                                                                            pol.controllers])), abs=1e-9)
 
 
+@pytest.mark.slow
 def test_the_plan_picks_the_sparse_engine_on_box_pushing(problems):
     m = dp.load(problems / "boxPushingUAI07.dpomdp", discount=0.9)
     pol = _mealy_policy(m, 1, seed=0)
@@ -219,6 +223,7 @@ def _assert_monotone(history):
     assert all(b >= a - 1e-12 * abs(a) for a, b in zip(likelihoods, likelihoods[1:])), likelihoods
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(MODELS))
 @pytest.mark.parametrize("accelerate", ["none", "squarem"])
 def test_em_is_monotone_and_improves(name, accelerate):

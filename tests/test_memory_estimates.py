@@ -48,6 +48,7 @@ def run(capsys, *args):
 
 
 # -- built-in specs ---------------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("spec,advice", [
     ("meeting:10", "use a smaller grid side (meeting:K)"),
     ("meeting:1000", "use a smaller grid side (meeting:K)"),
@@ -69,6 +70,7 @@ def test_a_built_in_spec_is_refused_with_its_estimate_before_it_is_built(spec, a
     assert seconds < 30
 
 
+@pytest.mark.slow
 def test_a_built_in_spec_whose_tables_numpy_cannot_hold_says_so():
     code, err, _ = run_limited(["info", "dectiger:1000000000"], memory_limit="none")
     assert code == 2, err
@@ -78,6 +80,7 @@ def test_a_built_in_spec_whose_tables_numpy_cannot_hold_says_so():
         dp.models.get("dectiger:1000")
 
 
+@pytest.mark.slow
 def test_a_built_in_spec_within_the_limit_is_built(monkeypatch):
     monkeypatch.setenv("DECPOMDP_MEMORY_LIMIT", "1G")
     assert dp.models.get("meeting:3").n_states == 81 and dp.models.get("dectiger:5").n_agents == 5
@@ -108,6 +111,7 @@ def _endless_writer(path: Path, stop: threading.Event):
     return thread
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,command,what", [
     ("z.dpomdp", lambda p: ["info", p], "a model file"),
     ("z.ndpomdp", lambda p: ["info", p], "a model file"),
@@ -130,6 +134,7 @@ def test_an_endless_special_file_is_read_within_the_limit(tmp_path, name, comman
     assert "out of memory" not in err and seconds < 30
 
 
+@pytest.mark.slow
 def test_a_fifo_without_a_writer_is_refused_not_waited_for(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(files, "FIFO_WAIT", 0.3)
     fifo = tmp_path / "m.dpomdp"
@@ -168,6 +173,7 @@ def test_a_character_device_is_read_in_bounded_pieces(tmp_path, monkeypatch):
 
 
 # -- restarts, episodes, pictures -------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_huge_number_of_restarts_is_refused_before_any_is_run(tmp_path):
     code, err, seconds = run_limited(["solve", "dectiger", "--restarts", "1000000000000", "--quiet"])
     assert code == 2, err
@@ -184,6 +190,7 @@ def test_a_huge_number_of_restarts_is_refused_before_any_is_run(tmp_path):
     assert code == 2 and "1,000,000,000,000 restarts (their results" in err, err
 
 
+@pytest.mark.slow
 def test_too_many_episodes_are_refused_before_the_solve():
     m = dp.models.get("firefighting:10")  # approximate values: the best policy's value is estimated
     seen = []
@@ -195,6 +202,7 @@ def test_too_many_episodes_are_refused_before_the_solve():
     assert dp.solve(dp.models.dectiger(), nodes=1, restarts=1, max_iter=2, episodes=10**12).estimate is None
 
 
+@pytest.mark.slow
 def test_a_picture_of_too_many_nodes_is_refused_before_drawing(tmp_path, capsys):
     m = dp.models.dectiger()
     n = 700

@@ -44,6 +44,7 @@ def constant(action, n_actions, n_obs):
 # -- tables ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BUILDERS)
 def test_fast_tables_equal_enumeration(name):
     m = model(name)
@@ -87,6 +88,7 @@ def test_discount_argument():
 # -- exact evaluation vs reference, solvers, Monte Carlo ---------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, seed", CASES)
 def test_exact_equals_reference(name, seed):
     m = model(name)
@@ -94,6 +96,7 @@ def test_exact_equals_reference(name, seed):
     assert dp.evaluate(m, pol) == pytest.approx(reference_value(m, pol), abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, seed", CASES)
 def test_iterative_equals_dense(name, seed):
     m = model(name)
@@ -104,6 +107,7 @@ def test_iterative_equals_dense(name, seed):
     np.testing.assert_allclose(iterative.table, dense.table, rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, seed", CASES)
 def test_monte_carlo_agrees_with_exact(name, seed):
     m = model(name)
@@ -148,6 +152,7 @@ def test_broadcast_nobody_or_everybody_sends():
         assert dp.evaluate(m, pol) == pytest.approx(0.0, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_broadcast_alternating_senders():
     # Agent 1 sends at even steps, agent 2 at odd steps.  Both buffers start
     # full, so t = 0 and t = 1 deliver.  Later, the sender's buffer was emptied

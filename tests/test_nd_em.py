@@ -50,6 +50,7 @@ def monotone(history, rel=1e-12):
 
 
 # -- the files ------------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FILES)
 def test_expanded_file_loads_into_local_groups(problems, name):
     m = load_nd(problems, name)
@@ -63,6 +64,7 @@ def test_expanded_file_loads_into_local_groups(problems, name):
     assert max(g.plan.joint_states for g in plan.groups) <= m.n_states
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", LARGE)
 def test_large_files_are_too_big_to_flatten_and_solve_decomposed(problems, name):
     m = load_nd(problems, name)
@@ -78,6 +80,7 @@ def test_large_files_are_too_big_to_flatten_and_solve_decomposed(problems, name)
     assert r.value > r.history[0].value + 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FILES)
 def test_em_is_monotone_on_the_files(problems, name):
     m = load_nd(problems, name)
@@ -85,6 +88,7 @@ def test_em_is_monotone_on_the_files(problems, name):
     assert r.e_steps == 26 and monotone(r.history)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SMALL)
 def test_decomposed_value_of_the_em_policy_equals_the_joint_one(problems, name):
     m = load_nd(problems, name)
@@ -97,6 +101,7 @@ def test_decomposed_value_of_the_em_policy_equals_the_joint_one(problems, name):
 
 
 # -- the baselines ----------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["example4_3-1", "example5_star_3-1"])
 def test_best_one_node_policy_is_the_exhaustive_optimum(problems, name):
     m = load_nd(problems, name)
@@ -108,6 +113,7 @@ def test_best_one_node_policy_is_the_exhaustive_optimum(problems, name):
     assert dp.evaluate(m, policy) == pytest.approx(value, abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", LAYOUTS)
 def test_em_beats_the_best_one_node_and_random_policies(name):
     m = sensor_network(layout(name))
@@ -144,6 +150,7 @@ def test_reward_group_without_states_equals_joint(problems):
     assert dp.evaluate(m, policy) == pytest.approx(dp.evaluate(m, policy, method="dense"), abs=1e-9)
 
 
+@pytest.mark.slow
 def test_equal_sub_networks_share_one_compiled_model_without_changing_counts(monkeypatch):
     m = sensor_network(layout("chain", 30))
     policy = dp.random_policy(m, 2, seed=3)
@@ -160,6 +167,7 @@ def test_equal_sub_networks_share_one_compiled_model_without_changing_counts(mon
 
 
 # -- the command line ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_cli_solve_reports_sub_networks_and_writes_a_policy(problems, tmp_path, capsys):
     path = problems / "ndpomdp" / "example5P_3-1.ndpomdp"
     out = tmp_path / "policy.json"

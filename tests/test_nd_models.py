@@ -180,6 +180,7 @@ def test_observation_probabilities():
     assert m.agents[1].action.labels == ("idle", "scan 0-1", "scan 1-2")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "kw",
     [
@@ -432,6 +433,7 @@ def test_random_ndpomdp_constant_reward_by_hand():
         assert dp.evaluate(m, dp.random_policy(m, nodes=2, seed=seed)) == pytest.approx(100.0, abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "graph, kw",
     [(chain(2), {}), (chain(3), dict(shared_states=2)), (chain(2), dict(edge_states=2, n_actions=3)),
@@ -444,6 +446,7 @@ def test_random_ndpomdp_evaluation_equals_reference(graph, kw):
         assert dp.evaluate(m, pol) == pytest.approx(reference_value(m, pol), abs=1e-9)
 
 
+@pytest.mark.slow
 def test_custom_ndpomdp_example_runs(capsys):
     space = runpy.run_path(str(REPO / "examples" / "custom_ndpomdp.py"), run_name="__main__")
     out = capsys.readouterr().out

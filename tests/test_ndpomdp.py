@@ -213,6 +213,7 @@ def test_worked_example_values(problems):
     assert total == pytest.approx(136.525, abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stem", SMALL + ["example7H_3-1"])
 def test_factored_joint_tables_equal_the_flat_reading(problems, stem):
     path = path_of(problems, stem)
@@ -230,6 +231,7 @@ def test_factored_joint_tables_equal_the_flat_reading(problems, stem):
         np.testing.assert_allclose(flatT, T, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stem", ["example4_star_3-1", "example5P_3-1"])
 def test_exact_evaluation_equals_the_reference(problems, stem):
     m = load_quiet(path_of(problems, stem))

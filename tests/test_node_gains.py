@@ -44,6 +44,7 @@ def sensor_network():
     return m, policy
 
 
+@pytest.mark.slow
 def test_decomposed_gains_rank_every_choice_as_the_whole_network_s(sensor_network):
     m, policy = sensor_network
     plan = dp.plan(m, policy)
@@ -62,6 +63,7 @@ def test_decomposed_gains_rank_every_choice_as_the_whole_network_s(sensor_networ
             assert np.ptp(scores(local, q)) > 1e-6  # and there is a ranking to get wrong
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spec,nodes", [("dectiger", 2), ("meeting:3", 2)])
 def test_node_gains_sum_to_the_expected_counts_on_every_exact_engine(spec, nodes):
     m = dp.models.get(spec)

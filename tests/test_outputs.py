@@ -112,6 +112,7 @@ def test_a_device_is_refused_before_the_work(capsys, fake_device):
     assert f"--out {fake_device}: is a character device, not a regular file" in err
 
 
+@pytest.mark.slow
 def test_every_writer_writes_through_a_symbolic_link_to_its_target(tmp_path, capsys, result_file):
     writes = {
         "out.json": lambda p: run(capsys, *SOLVE, "--out", p),
@@ -165,6 +166,7 @@ def test_an_empty_path_is_refused_not_ignored(tmp_path, capsys, option):
 
 
 # -- the result reaches --out, whatever happens to the other outputs -------------------------------
+@pytest.mark.slow
 def test_the_result_reaches_out_when_the_reader_of_stdout_goes_away(tmp_path):
     out = tmp_path / "p.json"
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -228,6 +230,7 @@ def strict(text):
     return json.loads(text, parse_constant=refuse)
 
 
+@pytest.mark.slow
 def test_an_estimate_from_one_episode_is_written_as_null_with_its_reason(tmp_path, capsys):
     out = tmp_path / "p.json"
     # Fire fighting with 10 agents: too large for the exact engines, so the value is estimated too.
@@ -251,6 +254,7 @@ def test_simulate_and_evaluate_say_one_episode_has_no_standard_error(tmp_path, c
 
 
 # -- result files read back: malformed ones are refused by name -------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("change,message", [
     (lambda d: d["runs"][0]["history"].__setitem__("value", [1.0]), 'run 0: history column "value" has 1 entries'),
     (lambda d: d.__setitem__("runs", "x"), '"runs" must be a list of runs, not a str'),

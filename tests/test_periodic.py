@@ -144,6 +144,7 @@ def tree_value(model, tables, trees, h, q, s, gamma, memo=None):
     return total
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model, width", [(dp.models.dectiger(), 3), (dp.models.dectiger(3), 2),
                                           (dp.models.get("meeting"), 2)], ids=["dectiger", "dectiger3", "meeting"])
 def test_tree_values_by_backward_induction_equal_recursion(model, width):
@@ -214,6 +215,7 @@ def test_three_agents_and_the_ascent_give_exact_values():
     assert max(r.history) == r.value
 
 
+@pytest.mark.slow
 def test_the_start_is_reproducible_from_its_seed():
     m = dp.models.get("recycling")  # its belief points depend on the samples (seeds 0, 1, 2: 27.75, 26.32, 24.92)
     for seed in (0, 1, 2):

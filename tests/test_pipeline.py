@@ -42,6 +42,7 @@ def test_the_schedule_takes_turns(problems):
     assert schedule.planner_for(mars, Settings(), 2)[1] == pipeline.FALLBACK
 
 
+@pytest.mark.slow
 def test_dectiger_restart_1_passes_13_and_reports_the_exact_value():
     m = dp.models.dectiger().with_discount(0.9)
     s = Settings(algorithm="pipeline", max_iter=300)
@@ -61,6 +62,7 @@ def test_restart_2_is_recycling_s_one_node_mealy_controller():
     assert max(r.value for r in values) == pytest.approx(31.929, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_an_mbdp_controller_kept_as_it_is_reports_evaluate_s_value(monkeypatch):
     monkeypatch.setattr(periodic_module, "CHEAP", 0)  # no EM: the MBDP controller is the result
     for spec in ("broadcast", "meeting", "dectiger:3"):
@@ -70,6 +72,7 @@ def test_an_mbdp_controller_kept_as_it_is_reports_evaluate_s_value(monkeypatch):
         assert abs(r.value - dp.evaluate(m, r.policy)) <= 1e-9, spec
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), n_agents=st.integers(2, 3), layers=st.integers(1, 3),
        width=st.integers(1, 2))
@@ -100,6 +103,7 @@ def test_open_loop_by_coordinate_ascent_beyond_the_enumeration(monkeypatch):
     assert value == pytest.approx(-20.0, abs=1e-9)  # always listen is the best one-node policy
 
 
+@pytest.mark.slow
 def test_pipeline_solve_beats_em_from_the_same_seed_on_dectiger():
     m = dp.models.dectiger()
     em = dp.solve(m, algorithm="em", restarts=3, seed=0, max_iter=300, discount=0.9)
@@ -108,6 +112,7 @@ def test_pipeline_solve_beats_em_from_the_same_seed_on_dectiger():
     assert len(pipe.runs) == 3 and [r.restart for r in pipe.runs] == [0, 1, 2]
 
 
+@pytest.mark.slow
 def test_cli_pipeline_value_equals_evaluate_of_its_file(tmp_path, capsys):
     out = tmp_path / "p.json"
     assert cli.main(["solve", "broadcast", "--discount", "0.9", "--algorithm", "pipeline", "--restarts", "3",
@@ -124,6 +129,7 @@ def test_cli_pipeline_value_equals_evaluate_of_its_file(tmp_path, capsys):
         assert abs(value - doc["value"]) <= 1e-6 * max(1, abs(value))
 
 
+@pytest.mark.slow
 def test_the_time_limit_stops_the_pipeline_with_the_best_policy_written(tmp_path):
     out = tmp_path / "p.json"
     t = time.perf_counter()
@@ -160,6 +166,7 @@ def test_policy_dot_labels_a_mealy_edge_with_its_observation_and_action():
     assert text.count("->") == 2
 
 
+@pytest.mark.slow
 def test_draw_policy_draws_mealy_and_refuses_other_controllers(tmp_path):
     m = dp.models.get("recycling")
     fig = draw_policy(dp.random_policy(m, 2, seed=0, kind="mealy"), tmp_path / "m.png", model=m)
@@ -180,6 +187,7 @@ def test_restart_0_is_em_s_restart_0_with_sweeps_so_one_restart_never_ends_below
     assert pipe.value >= em.value - 1e-12 and round(em.value, 3) == 31.496
 
 
+@pytest.mark.slow
 def test_the_pipeline_resumes_and_runs_on_workers_to_the_sequential_result(tmp_path):
     m = dp.models.dectiger()
     fields = dict(nodes=2, restarts=3, seed=0, max_iter=60)
@@ -200,6 +208,7 @@ def test_the_pipeline_resumes_and_runs_on_workers_to_the_sequential_result(tmp_p
     assert reference.value > dp.solve(m, **fields, algorithm="em").value + 10  # EM: -20, always listening
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,cap", [("meeting", 3), ("recycling", 2), ("meeting", (2, 1))])
 def test_growth_adds_nodes_up_to_the_cap_only_where_the_exact_value_rises(name, cap):
     m = dp.models.get(name).with_discount(0.9)
@@ -218,6 +227,7 @@ def test_growth_adds_nodes_up_to_the_cap_only_where_the_exact_value_rises(name, 
     assert r.value == pytest.approx(reference_value(m, r.policy), abs=1e-9)
 
 
+@pytest.mark.slow
 def test_a_cut_outside_em_keeps_the_best_policy_its_records_reached(tmp_path):
     """Ctrl-C at a sweep record (outside EM's own handler): the restart returns the best policy
     reported so far, with `decpomdp evaluate`'s value, and a resume reruns it to the full result."""
@@ -253,6 +263,7 @@ def test_the_result_file_reports_the_sizes_reached(tmp_path, capsys):
     assert doc["restarts"][1]["sizes"][0] % 2 == 0 and doc["restarts"][1]["sizes"][0] > 2  # periodic 3 x 2
 
 
+@pytest.mark.slow
 def test_a_time_limit_without_restarts_restarts_until_the_time_is_up(tmp_path, capsys):
     from decpomdp.solver.settings import TIME_LIMIT_RESTARTS
     m = dp.models.dectiger()
@@ -311,6 +322,7 @@ def test_a_periodic_restart_cut_inside_its_em_keeps_the_better_of_its_start_and_
     assert [h.phase for h in seen] == ["mbdp", "em"] and seen[1].value < seen[0].value
     assert r.interrupted and r.stopped == "interrupted" and r.state is not None  # a resume continues EM
     assert r.value == seen[0].value == pytest.approx(dp.evaluate(m, r.policy), abs=1e-9)
+@pytest.mark.slow
 def test_no_restart_of_a_later_round_repeats_the_first_round():
     """With more than 8 restarts, restart k + 8 starts from restart k + 8's own seed: never the same
     start (and so the same run) as restart k, whatever the planner of that slot."""

@@ -89,6 +89,7 @@ def _rows(run):
 MODEL = dp.models.dectiger()
 
 
+@pytest.mark.slow
 def test_a_registered_planner_s_values_are_evaluate_s_and_workers_change_nothing(outside):
     fields = dict(algorithm="outside-search", nodes=2, restarts=3, seed=4)
     here = dp.solve(MODEL, **fields)
@@ -133,6 +134,7 @@ def test_a_registered_planner_checkpoints_and_resumes_to_the_uninterrupted_resul
     assert [r.value for r in there.runs] == [r.value for r in full.runs]
 
 
+@pytest.mark.slow
 def test_the_time_limit_stops_pulling_and_keeps_the_best_so_far(outside):
     for workers in (1, 2):
         began = time.perf_counter()
@@ -149,6 +151,7 @@ def test_a_planner_returning_one_policy_has_one_record(outside):
     assert [run.value for run in r.runs] == [dp.evaluate(MODEL, run.policy) for run in r.runs]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,message", [
     ("outside-fails", r"planner 'outside-fails' at restart 1 failed: ZeroDivisionError: boom \(at .*outside_planners"),
     ("outside-wrong", r"planner 'outside-wrong' at restart 1 returned a policy that does not fit model dectiger"),
@@ -194,6 +197,7 @@ def test_unknown_and_reserved_names_are_clear_errors():
         dp.planners.unregister_planner("twice")
 
 
+@pytest.mark.slow
 def test_a_lambda_runs_on_workers_by_value(monkeypatch):
     """A planner pickle cannot send by reference (a lambda, a notebook's function) goes by value
     with cloudpickle; without cloudpickle the error says what to do, before any work."""
@@ -263,6 +267,7 @@ def test_an_installed_planner_is_found_through_its_entry_point(installed_plugin)
     assert r.value == dp.evaluate(MODEL, r.policy)
 
 
+@pytest.mark.slow
 def test_the_command_line_lists_and_runs_an_installed_planner(installed_plugin, tmp_path):
     env = {**__import__("os").environ, "PYTHONPATH": str(installed_plugin)}
     shown = subprocess.run([sys.executable, "-m", "decpomdp.cli", "solve", "--help"], capture_output=True, text=True,
@@ -295,6 +300,7 @@ def test_the_command_line_reports_a_failing_planner_and_writes_the_others(outsid
     assert doc["value"] == pytest.approx(dp.evaluate(MODEL, dp.JointPolicy.load(out)), abs=1e-12)
 
 
+@pytest.mark.slow
 def test_every_built_in_planner_runs_by_name():
     m = dp.models.get("meeting")
     for name in dp.planner_names():
@@ -309,6 +315,7 @@ def test_every_built_in_planner_runs_by_name():
         dp.solve(MODEL, algorithm="baseline", restarts=1)
 
 
+@pytest.mark.slow
 def test_the_example_planner_is_one_file_and_runs_on_two_workers(tmp_path):
     """examples/random_search.py: a planner in under 40 lines, registered and run with restarts on
     two workers; its printed best equals dp.evaluate's."""

@@ -62,6 +62,7 @@ def em_bound(policy, counts, likelihood):
     return total / likelihood
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(flat_problems())
 def test_em_improves_strictly_by_at_least_its_bound(problem):
@@ -103,6 +104,7 @@ GRAPHS = [[(0, 1)], [(0, 1), (1, 2)], [(0, 1), (1, 2), (0, 2)], [(0, 1, 2)], [(0
           [(0, 1), (0, 2), (0, 3)], [(0, 1, 2), (2, 3)]]
 
 
+@pytest.mark.slow
 @settings(max_examples=10, deadline=None, derandomize=True)
 @given(graph=st.sampled_from(GRAPHS), seed=st.integers(0, 2**16), nodes=st.integers(1, 2),
        shared=st.sampled_from([0, 0, 2]), gamma=st.sampled_from([0.6, 0.9, 0.95]))

@@ -9,6 +9,7 @@ equal (``0.5`` as ``5.00000000000000000e-01``) leave every table, label and
 the discount exactly as in the unmutated reading.
 """
 
+import pytest
 import random
 import re
 from functools import lru_cache
@@ -103,6 +104,7 @@ def assert_same_model(a, b):
         assert x.shape == y.shape and np.array_equal(x, y)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(name=st.sampled_from(BUILTINS), kinds=st.sets(st.sampled_from(KINDS), min_size=1),
        seed=st.integers(0, 2**32 - 1))

@@ -94,6 +94,7 @@ print(json.dumps(results))
 """
 
 
+@pytest.mark.slow
 def test_without_matplotlib_pictures_exit_with_status_3_and_dot_still_works(tmp_path, capsys):
     assert run_main(["solve", "dectiger", "--nodes", "2", "--restarts", "1", "--max-iter", "5", "--quiet",
                      "--out", tmp_path / "r.json"], capsys)[0] == 0
@@ -204,6 +205,7 @@ def test_the_floor_holds_under_the_squarem_accelerator():
 
 
 # -- discounts near 1 -----------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["dense", "series"])
 def test_no_underflow_at_a_discount_near_one(method):
     m = dp.models.dectiger()
@@ -282,6 +284,7 @@ def test_random_greedy_plans_above_ten_operands_are_reproducible_within_a_proces
     assert best.cost < greedy.cost
 
 
+@pytest.mark.slow
 def test_random_greedy_plans_and_solves_above_ten_operands_are_the_same_in_every_process():
     # README: "--workers K ... the result does not depend on K"; workers are spawned processes.
     first, second = (in_a_process(PRINT_PLAN + PRINT_SOLVE, seed) for seed in ("1", "2024"))
@@ -306,6 +309,7 @@ def session_processes(sid):
     return pids
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to list the workers")
 def test_ctrl_c_with_workers_writes_the_best_policy_and_leaves_no_worker(tmp_path):
     # A solve that cannot finish: the signal lands mid-run by construction.
@@ -348,6 +352,7 @@ def custom_example():
     return runpy.run_path(str(REPO / "examples" / "custom_ndpomdp.py"))["model"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("build", [lambda: dp.models.firefighting(2), custom_example,
                                    lambda: sensor_network(nx.cycle_graph(3)), lambda: dp.models.get("random-ndpomdp:3")],
                          ids=["firefighting:2", "custom example", "sensors 3-cycle", "random-ndpomdp:3"])
@@ -371,6 +376,7 @@ def test_theorem1_with_several_reward_factors(build):
 
 
 # -- one of the paper's values ---------------------------------------------------------------------------
+@pytest.mark.slow
 def test_recycling_robots_reach_the_papers_value_with_two_nodes():
     """Section 5 and benchmarks/results/paper.md: 31.496 with 2-node
     controllers at gamma 0.9 (every one of the 10 restarts reached it)."""

@@ -28,6 +28,7 @@ def interrupted_checkpoint(path, model, at=(1, 2), **fields):
 
 
 # -- the time limit is part of what a checkpoint resumes ------------------------------------------
+@pytest.mark.slow
 def test_a_resumed_solve_keeps_its_time_limit(tmp_path):
     m, ck = dp.models.dectiger(), tmp_path / "ck.json"
     interrupted_checkpoint(ck, m, nodes=2, restarts=40, max_iter=200, tol=-1, seed=0, algorithm="em", time_limit=8)
@@ -59,6 +60,7 @@ def test_a_resume_on_the_command_line_keeps_the_time_limit(tmp_path, capsys):
 
 
 # -- what may change on resume: the final estimate's episodes ---------------------------------------
+@pytest.mark.slow
 def test_a_resume_may_change_the_episodes_of_the_estimate(tmp_path, capsys):
     m, ck = dp.models.dectiger(), tmp_path / "ck.json"
     interrupted_checkpoint(ck, m, nodes=2, restarts=3, max_iter=20, seed=0, episodes=50_000)

@@ -38,6 +38,7 @@ def recycling(tmp_path_factory):
     return out.getvalue().splitlines(), json.loads(path.read_text())
 
 
+@pytest.mark.slow
 def test_each_restart_names_its_planner_and_start(recycling):
     lines, doc = recycling
     starts = [STARTS.match(line).groups() for line in lines if STARTS.match(line)]
@@ -99,6 +100,7 @@ def test_sizes_that_are_the_ones_asked_need_no_reason(capsys):
                for line in lines)
 
 
+@pytest.mark.slow
 def test_a_periodic_best_says_layers_times_width(capsys):
     code, lines, _ = run_main(["solve", "dectiger", "--nodes", "3", "--restarts", "2", "--max-iter", "300",
                                "--progress", "lines", "--every", "0"], capsys)
@@ -107,6 +109,7 @@ def test_a_periodic_best_says_layers_times_width(capsys):
            "periodic controller has layers x width nodes, here 3 x 3 = 9 (the width is the nodes asked)" in lines
 
 
+@pytest.mark.slow
 def test_a_time_limited_solve_says_restarts_until_the_time_limit(capsys):
     code, lines, _ = run_main(["solve", "dectiger", "--nodes", "2", "--time-limit", "1.5", "--progress", "lines",
                                "--every", "0"], capsys)

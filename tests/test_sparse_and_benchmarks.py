@@ -36,6 +36,7 @@ def test_kernel_entries_reproduce_the_joint_tables(problems):
     assert k.size == int(((T > 0).sum(axis=0) * (O > 0).sum(axis=2)).sum())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FILES)
 def test_em_is_monotone_and_theorem1_holds_on_every_benchmark(problems, name):
     m = dp.load(problems / f"{name}.dpomdp", discount=0.9)
@@ -84,6 +85,7 @@ def _joint_chain_dense(net, t):
     return np.stack([net.backup(t, eye[j].reshape(net.S, net.JN)).ravel() for j in range(n)], axis=1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,nodes,layout", [("dectiger", (2, 3), "dense"), ("boxPushingUAI07", (2, 2), "segments"),
                                                 ("Mars", (2, 1), "segments"), ("fireFighting_2_3_3", (2, 1), "observations")])
 def test_block_chain_equals_the_kernel_steps(problems, name, nodes, layout):
@@ -138,6 +140,7 @@ def test_preconditioned_solves_equal_dense_solves(problems, name, nodes):
         np.testing.assert_allclose(solver.occupancy(b).ravel(), np.linalg.solve(A.T, b.ravel()), atol=1e-11)
 
 
+@pytest.mark.slow
 def test_coarse_states_preconditioner_is_exact_on_node_constant_vectors(problems):
     """``A M`` is the identity on vectors constant over nodes when the coarse
     chain is exact there, i.e. when P maps such vectors to such vectors (a
@@ -160,6 +163,7 @@ def test_coarse_states_preconditioner_is_exact_on_node_constant_vectors(problems
     assert steps[True] <= 0.6 * steps[False], steps
 
 
+@pytest.mark.slow
 def test_sparse_messages_are_nonnegative_where_nodes_are_unreachable(problems):
     """Node 2 is never entered and node 0 is the start: the true occupancy is 0
     on (s, n) with n = 2 and wherever s is unreachable; the solves' round-off
@@ -200,6 +204,7 @@ def test_likelihood_is_second_order_in_the_solve_tolerance(problems):
 
 
 # -- any Moore controller on the sparse engine ----------------------------------------------
+@pytest.mark.slow
 def test_tied_and_factored_node_controllers_run_on_the_sparse_engine(problems):
     from builders import factored_node_controller
 

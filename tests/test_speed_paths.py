@@ -155,6 +155,7 @@ def _tables(net, policy):
     return net.prior_tables(policy), net.step_tables(policy)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,nodes", cases())
 def test_gradient_counts_equal_leave_one_out_counts(name, nodes):
     m, policy = build(name, nodes)
@@ -169,6 +170,7 @@ def test_gradient_counts_equal_leave_one_out_counts(name, nodes):
         np.testing.assert_allclose(f, s, rtol=0, atol=1e-10)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,nodes", cases())
 def test_messages_equal_explicit_solves(name, nodes):
     m, policy = build(name, nodes)
@@ -214,6 +216,7 @@ def nd_model():
     return dp.models.random_ndpomdp([(0, 1), (1, 2), (2, 3)], seed=4, shared_states=2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,nodes", cases() + [("nd", 2)])
 def test_cached_e_step_equals_from_scratch(name, nodes):
     if name == "nd":

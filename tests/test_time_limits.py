@@ -46,6 +46,7 @@ def one_e_step_seconds(m, start) -> float:
 
 
 # -- inside one E-step -----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_the_deadline_cuts_a_long_e_step_in_progress(slow_contractions):
     m = dp.models.dectiger()
     start = dp.random_policy(m, 2, seed=0)
@@ -61,6 +62,7 @@ def test_the_deadline_cuts_a_long_e_step_in_progress(slow_contractions):
     assert run.value == dp.evaluate(m, run.policy)
 
 
+@pytest.mark.slow
 def test_a_stop_request_cuts_a_long_e_step_in_progress(slow_contractions):
     m = dp.models.dectiger()
     start = dp.random_policy(m, 2, seed=0)
@@ -97,6 +99,7 @@ def test_a_stop_request_waits_its_grace_for_a_short_iteration_to_end():
         time.monotonic = orig
 
 
+@pytest.mark.slow
 def test_the_first_signal_of_the_command_line_cuts_a_long_e_step(tmp_path):
     out = tmp_path / "p.json"
     script = f"""
@@ -138,6 +141,7 @@ sys.exit(main(["solve", "dectiger", "--method", "series", "--algorithm", "em", "
 
 
 # -- the Monte Carlo estimate ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_the_deadline_cuts_a_monte_carlo_estimate():
     m = dp.models.dectiger()
     pol = dp.random_policy(m, 2, seed=0)
@@ -148,6 +152,7 @@ def test_the_deadline_cuts_a_monte_carlo_estimate():
     assert time.perf_counter() - t0 < 3
 
 
+@pytest.mark.slow
 def test_a_solve_past_its_time_limit_leaves_the_estimate_out_and_says_why(tmp_path):
     m = dp.models.get("firefighting:10")  # approximate values: the best policy's value would be simulated
     t0 = time.perf_counter()
@@ -161,6 +166,7 @@ def test_a_solve_past_its_time_limit_leaves_the_estimate_out_and_says_why(tmp_pa
 
 
 # -- an E-step that cannot fit the time limit, engines that are not asked for ------------------------
+@pytest.mark.slow
 def test_an_e_step_longer_than_the_time_limit_is_refused_before_the_solve():
     m = dp.models.get("firefighting:6")
     with pytest.raises(dp.SettingsError, match=r"one E-step of the series engine on firefighting-6-7-3 \(1,594,323 "
@@ -177,6 +183,7 @@ def test_an_e_step_estimated_to_take_long_is_warned_of_without_a_time_limit(monk
         solve_module.check_solve(dp.models.dectiger(), dp.Settings(nodes=2))
 
 
+@pytest.mark.slow
 def test_clusters_given_never_fall_back_to_another_engine_silently():
     m = dp.models.get("firefighting:8")
     with pytest.raises(dp.EngineError, match="the factored engine over the clusters given cannot be built for model "
@@ -185,6 +192,7 @@ def test_clusters_given_never_fall_back_to_another_engine_silently():
 
 
 # -- workers ----------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_time_limit_with_workers_and_no_restarts_stops(tmp_path):
     out = tmp_path / "p.json"
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
