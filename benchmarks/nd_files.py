@@ -57,17 +57,16 @@ from pathlib import Path
 
 try:
     import harness  # first: one BLAS thread unless set, before numpy is imported
-except ModuleNotFoundError:  # loaded by path (tests/test_nd_em.py) rather than run: the harness beside this file
+except ModuleNotFoundError:  # imported from another directory: the harness beside this file
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import harness
 
-import math  # noqa: E402
 import warnings  # noqa: E402
-from itertools import product  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 import decpomdp as dp  # noqa: E402
+from decpomdp.planners.open_loop import best_open_loop_by_groups  # noqa: E402
 
 PROBLEMS = harness.PROBLEMS / "ndpomdp"
 FILES = [
@@ -79,7 +78,7 @@ NODES, MAX_ITER, TOL = 2, 2000, 1e-8
 
 
 def load(name, problems=PROBLEMS):
-    """An expanded file as a model (the files' data warnings silenced: test_ndpomdp covers them)."""
+    """An expanded file as a model (the files' data warnings silenced: test_models_ndpomdp covers them)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return dp.load(Path(problems) / f"{name}.ndpomdp", discount=0.9)
@@ -89,107 +88,12 @@ def load(name, problems=PROBLEMS):
 # the one-node baseline
 
 
-def one_node_policy(model, actions) -> dp.JointPolicy:
-    """Each agent ``i`` always does ``actions[i]`` (a one-node deterministic FSC)."""
-    return dp.JointPolicy([
-        dp.FSC.deterministic([int(a)], [[0] * ag.observation.size], ag.action.size)
-        for a, ag in zip(actions, model.agents)
-    ])
-
-
-def groups(model, policy) -> list:
-    """The plan's reward groups: ``(agent indices, sub-model)`` each, or the whole model as one."""
-    index = {a.name: i for i, a in enumerate(model.agents)}
-    plan = dp.plan(model, policy)
-    return ([(tuple(index[name] for name in g.agents), g.plan.engine.model) for g in plan.groups]
-            or [(tuple(range(model.n_agents)), model)])
-
-
-def group_tables(model, discount=None) -> list:
-    """Per reward group: ``(agent indices, V_k table over their actions)``.
-
-    ``V_k[a]`` is the exact value of the group's rewards when its agents
-    always do ``a``: by locality it depends on those agents' actions only, and
-    the total value of an open-loop joint policy is ``sum_k V_k``.
-    """
-    structure = one_node_policy(model, [0] * model.n_agents)
-    out = []
-    for agents, sub_model in groups(model, structure):
-        sizes = [model.agents[i].action.size for i in agents]
-        table = np.empty(sizes)
-        for acts in product(*[range(n) for n in sizes]):
-            table[acts] = dp.evaluate(sub_model, one_node_policy(sub_model, acts), discount)
-        out.append((agents, table))
-    return out
-
-
-def max_sum(n_vars: int, sizes, factors, limit: float = 1e7) -> tuple:
-    """Exact ``max_x sum_f f(x_scope)`` by variable elimination (greedy smallest-table order).
-
-    ``factors``: ``[(scope tuple of variable indices, table)]``.  Returns
-    ``(best value, assignment list)``.  Variables in no factor get 0.
-
-    Examples
-    --------
-    >>> f = [((0, 1), np.array([[0.0, 2.0], [1.0, 0.0]])), ((1, 2), np.array([[0.0, 0.0], [0.0, 3.0]]))]
-    >>> max_sum(3, [2, 2, 2], f)
-    (5.0, [0, 1, 1])
-    """
-    live = [(tuple(s), np.asarray(t, dtype=float)) for s, t in factors]
-    remaining = {v for s, _ in live for v in s}
-    trace = []  # (variable, scope of the max, argmax table)
-    constant = 0.0
-    while remaining:
-        def cost(v):
-            scope = {u for s, _ in live if v in s for u in s}
-            return math.prod(sizes[u] for u in scope)
-
-        v = min(sorted(remaining), key=cost)
-        if cost(v) > limit:
-            raise ValueError(f"eliminating variable {v} needs a table of {cost(v)} entries (> {limit:g})")
-        mine = [f for f in live if v in f[0]]
-        live = [f for f in live if v not in f[0]]
-        scope = sorted({u for s, _ in mine for u in s})
-        total = np.zeros([sizes[u] for u in scope])
-        for s, t in mine:
-            order = sorted(s, key=scope.index)
-            moved = np.transpose(t, [s.index(u) for u in order])
-            total = total + moved.reshape([sizes[u] if u in s else 1 for u in scope])
-        axis = scope.index(v)
-        rest = tuple(u for u in scope if u != v)
-        trace.append((v, rest, np.argmax(total, axis=axis)))
-        reduced = np.max(total, axis=axis)
-        if rest:
-            live.append((rest, reduced))
-        else:
-            constant += float(reduced)
-        remaining.discard(v)
-    constant += sum(float(t) for s, t in live if not s)
-    assignment = [0] * n_vars
-    for v, rest, arg in reversed(trace):
-        assignment[v] = int(arg[tuple(assignment[u] for u in rest)]) if rest else int(arg)
-    return constant, assignment
-
-
 def best_one_node(model, discount=None) -> tuple:
-    """The best one-node joint policy: ``(value, actions, policy)``, exactly.
-
-    A one-node controller plays a fixed distribution over its actions, so the
-    joint value is multilinear in those distributions and a deterministic
-    choice is optimal.  With ``V = sum_k V_k(a_k)`` over the reward groups
-    (:func:`group_tables`) the best deterministic joint action is a max-sum
-    problem on the groups' hypergraph, solved exactly by variable elimination
-    (:func:`max_sum`) - no coordinate ascent needed at these sizes.  The value
-    returned is re-evaluated with :func:`decpomdp.evaluate`.
-    """
-    tables = group_tables(model, discount)
-    sizes = [a.action.size for a in model.agents]
-    predicted, actions = max_sum(model.n_agents, sizes, tables)
-    policy = one_node_policy(model, actions)
-    value = dp.evaluate(model, policy, discount)
-    if abs(value - predicted) > 1e-8 * max(1.0, abs(value)):
-        raise AssertionError(f"{model.name}: max-sum value {predicted} but the policy evaluates to {value}")
-    return value, actions, policy
+    """The best one-node joint policy: ``(value, actions, policy)``, exactly
+    (:func:`decpomdp.planners.open_loop.best_open_loop_by_groups`: max-sum over the reward
+    groups' one-node values)."""
+    policy, value = best_open_loop_by_groups(model, discount)
+    return value, [int(c.pi.argmax()) for c in policy.controllers], policy
 
 
 def random_values(model, nodes: int = NODES, count: int = 10, discount=None) -> list:

@@ -13,7 +13,7 @@ This is the one pattern for the required dependencies of :data:`HEAVY`.
 The optional extras of :data:`OPTIONAL` (plotting, progress bars, Dask) are
 imported inside the function that needs them, where their ImportError
 becomes the message naming the extra to install.
-``tests/test_architecture.py`` checks both rules, and that ``import
+``tests/test_project_architecture.py`` checks both rules, and that ``import
 decpomdp`` and ``import decpomdp.cli`` load none of these packages.
 """
 

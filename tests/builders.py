@@ -1,7 +1,12 @@
 """Builders shared by several test modules."""
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+import decpomdp as dp
 
 from decpomdp.controllers import Controller
 from decpomdp.dbn import Factor
@@ -49,3 +54,21 @@ def fast_first(cases, keep: int = 1) -> list:
     cases = list(cases)
     return cases[:keep] + [pytest.param(*(c if isinstance(c, tuple) else (c,)), marks=pytest.mark.slow)
                            for c in cases[keep:]]
+
+
+#: Dec-Tiger's listen action.
+LISTEN = 0
+
+
+def listen_policy(n_agents=2):
+    """One node per agent, always listen (Dec-Tiger's action 0)."""
+    return dp.JointPolicy([dp.FSC.deterministic([LISTEN], [[0, 0]], n_actions=3)] * n_agents)
+
+
+#: The repository's root.
+REPO = Path(__file__).resolve().parent.parent
+
+
+def env_with_repo() -> dict:
+    """This process's environment with the repository first on ``PYTHONPATH`` (for child processes)."""
+    return dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))

@@ -1,4 +1,4 @@
-"""Independent references for the engine tests (issue 16).
+"""Independent references for the engine tests.
 
 Nothing here uses the library's networks, messages, counts or engines: the
 model is flattened by :func:`decpomdp.inference.reference.flat_tables`

@@ -14,9 +14,11 @@ import numpy as np
 import pytest
 
 import decpomdp as dp
+from builders import env_with_repo
 from decpomdp import cli
 from decpomdp.solver import load_checkpoint, start_policy
 from decpomdp.em import run_em
+
 
 REPO = Path(__file__).resolve().parent.parent
 MODEL = dp.models.dectiger()
@@ -233,3 +235,56 @@ def test_result_file_plot_and_draw(tmp_path, capsys):
 
     code, _, err = run_main(["plot", tmp_path / "fsc.dot", "-o", tmp_path / "x.png"], capsys)
     assert code == cli.EXIT_INPUT and "not valid JSON" in err
+
+
+# -- Ctrl-C with --workers --------------------------------------------------------------------------
+def session_processes(sid):
+    """Pids of the processes still in session ``sid`` (Linux /proc)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[3]) == sid:
+                pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to list the workers")
+def test_ctrl_c_with_workers_writes_the_best_policy_and_leaves_no_worker(tmp_path):
+    # A solve that cannot finish: the signal lands mid-run by construction.
+    proc = subprocess.Popen([sys.executable, "-m", "decpomdp.cli", "solve", "dectiger", "--nodes", "2", "--restarts",
+                             "4", "--max-iter", "100000000", "--tol", "-1", "--every", "50", "--workers", "2",
+                             "--out", "best.json"], cwd=tmp_path, env=env_with_repo(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if re.match(r"^restart \d+ iteration [1-9]\d* ", line):
+                proc.send_signal(signal.SIGINT)
+                break
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == cli.EXIT_INTERRUPTED, err
+    assert "SIGINT: stopping after the current iteration" in err and "2 workers" in lines[0]
+    reported = float(re.search(r"best policy so far has value (\S+) \(restart", err).group(1))
+    doc = json.loads((tmp_path / "best.json").read_text())
+    assert doc["interrupted"] is True and doc["value"] == reported
+    policy = dp.JointPolicy.load(tmp_path / "best.json")
+    assert dp.evaluate(dp.models.dectiger(), policy) == pytest.approx(reported, rel=1e-10, abs=1e-10)
+    assert all(r["stopped"] == "interrupted" for r in doc["runs"]) and doc["runs"]
+    # The best of every E-step (Theorem 1 values) of the runs that reached the caller.
+    progress = [float(x) for x in re.findall(r"^restart \d+ iteration \d+ \(\S+\): .* best (\S+)$", "".join(lines) + out, re.M)]
+    assert progress and reported >= max(progress) - 1e-9
+    assert reported == pytest.approx(max(v for r in doc["runs"] for v in r["history"]["value"]), rel=1e-10)
+    # The workers went with the solve.
+    deadline = time.monotonic() + 10
+    while session_processes(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert session_processes(proc.pid) == []
