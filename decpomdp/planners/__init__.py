@@ -21,7 +21,7 @@ from .baselines import baseline_policy, firefighting_baseline, myopic_policy, re
 from .em_starts import EMPlanner, ImprovePlanner, MealyPlanner
 from .improve import GAIN_TOL, Grower, Improver, grow_run, grown, improve_run, round_policy
 from .mbdp import MbdpResult, TreeLayer, mbdp_search, mbdp_start
-from .open_loop import OpenLoopPlanner, best_open_loop
+from .open_loop import OpenLoopPlanner, best_open_loop, best_open_loop_by_groups, max_sum, one_node_policy
 from .periodic import PeriodicPlanner
 from .registry import ENTRY_POINT_GROUP, get_planner, planner_names, register_planner, unregister_planner
 
@@ -45,10 +45,13 @@ __all__ = [
     "grow_run",
     "grown",
     "improve_run",
+    "max_sum",
     "mbdp_search",
     "mbdp_start",
     "myopic_policy",
+    "one_node_policy",
     "best_open_loop",
+    "best_open_loop_by_groups",
     "planner_names",
     "recycling_team_baseline",
     "register_planner",
