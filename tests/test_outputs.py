@@ -117,7 +117,7 @@ def test_every_writer_writes_through_a_symbolic_link_to_its_target(tmp_path, cap
     writes = {
         "out.json": lambda p: run(capsys, *SOLVE, "--out", p),
         "ck.json": lambda p: run(capsys, *SOLVE, "--checkpoint", p),
-        "fig.png": lambda p: run(capsys, "plot", result_file, "-o", p, "--width", "300", "--height", "200"),
+        "fig.png": lambda p: run(capsys, "plot", result_file, "-o", p, "--width", "640", "--height", "480"),
         "dbn.dot": lambda p: run(capsys, "draw", "dectiger", "-o", p),
         "m.dpomdp": lambda p: dp.save(dp.models.dectiger(), p),
         "policy.json": lambda p: dp.JointPolicy.load(result_file).save(p),
