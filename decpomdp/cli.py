@@ -293,6 +293,30 @@ def _summary(result, model, settings) -> list:
     return lines
 
 
+def _bounds_line(result) -> str | None:
+    """The solve's upper bounds in one line (None where none were asked for): each bound computed,
+    how far the optimum may lie above the value, which bounds the work limit made looser and why
+    any bound is missing::
+
+        upper bounds: mdp 200, qmdp 178, fib 84.21052647 (the optimum lies at most 90.9778749 above this value)
+    """
+    b = result.bounds
+    if b is None:
+        return None
+    shown = [f"{name} {b.values[name]:.10g}" for name in ("mdp", "qmdp", "fib") if name in b.values]
+    notes = []
+    if b.best is not None:
+        notes.append(f"the optimum lies at most {b.gap(result.value):.10g} above this value"
+                     if result.exact else f"the optimum lies at most about {b.gap(result.value):.10g} above this "
+                                          "approximate value")
+    by_reason: dict = {}
+    for name, reason in b.missing.items():  # one note per reason: often all three share it
+        by_reason.setdefault(reason, []).append(name)
+    notes += [f"{name}: {note}" for name, note in b.notes.items()]  # stopped at the work limit: looser
+    notes += [f"{', '.join(names)}: not computed, {reason}" for reason, names in by_reason.items()]
+    return f"upper bounds: {', '.join(shown) if shown else 'none'} ({'; '.join(notes)})"
+
+
 class _Stop:
     """SIGINT and SIGTERM during a solve.
 
@@ -554,6 +578,9 @@ def _solve(args, stop) -> int:
                      f"({args.time_limit:g} s)")
     progress.say(f"best value {result.value:.10g}" + ("" if result.exact else " (approximate: the factored engine)")
                  + (f", policy written to {args.out}" if args.out else ""))
+    line = _bounds_line(result)
+    if line is not None:
+        progress.say(line)
     if result.estimate is not None:
         e = result.estimate
         progress.say(f"simulated value {e.describe()[:-1]}, seed {settings.seed})")
@@ -730,8 +757,12 @@ interruption:
     p.add_argument("--episodes", type=int, default=None,
                    help=f"Monte Carlo episodes estimating the best policy's value where it is approximate "
                         f"(default {default('episodes')}; 0: none)")
+    p.add_argument("--bounds", action=argparse.BooleanOptionalAction, default=None,
+                   help="compute upper bounds on the optimum (MDP, QMDP, fast informed bound) after the restarts, "
+                        "printed after the best value and written to --out (default: yes; they are left out, with "
+                        "the reason, where the flat joint model does not fit or takes too long)")
     p.add_argument("--out", help="write the best policy (decpomdp-fsc/1 JSON with value, likelihood, history, "
-                                 "and every restart's history under \"runs\")")
+                                 "bounds, and every restart's history under \"runs\")")
     p.add_argument("--every", type=int, default=100, help="plain progress line every K iterations (0: never; "
                                                           "default 100)")
     p.add_argument("--progress", choices=["auto", "bar", "lines", "none"], default="auto",

@@ -132,4 +132,5 @@ def test_progress_bar_counts_restarts_on_stderr_and_keeps_messages_on_stdout(tmp
     assert [f.group(3) for f in finished] == [r["planner"] for r in doc["restarts"]] == ["improve", "periodic", "mealy"]
     assert [f.group(4) for f in finished] == [r["stopped"] for r in doc["restarts"]]
     assert [float(f.group(2)) for f in finished] == pytest.approx([r["value"] for r in doc["runs"]], rel=1e-9)
-    assert lines[-1].startswith(f"best value {doc['value']:.10g}, policy written to")
+    assert lines[-2].startswith(f"best value {doc['value']:.10g}, policy written to")
+    assert lines[-1].startswith("upper bounds: ")  # the summary's last line

@@ -88,7 +88,9 @@ def test_the_summary_names_the_best_start_its_kind_and_why_its_sizes_differ(recy
     assert lines[i + 1] == ("  its controllers: Mealy controllers, 1 node each; not the 2 nodes asked: this Mealy "
                             "start has 1 node whatever the nodes asked (a Mealy node also acts on the last "
                             "observation, so it needs fewer nodes)")
-    assert lines[-1] == f"best value {doc['value']:.10g}, policy written to " + lines[-1].split("written to ")[1]
+    # The best value, then the upper bounds (tests/test_solver_bounds.py checks their numbers).
+    assert lines[-2] == f"best value {doc['value']:.10g}, policy written to " + lines[-2].split("written to ")[1]
+    assert lines[-1].startswith("upper bounds: mdp ")
 
 
 def test_sizes_that_are_the_ones_asked_need_no_reason(capsys):

@@ -54,7 +54,7 @@ AGENT_TYPES = {"moore": FSC, "mealy": Mealy}
 #: (see :mod:`decpomdp.solver.document`); others are reported with a :class:`PolicyWarning`.
 DOCUMENT_KEYS = frozenset({"format", "discount", "agents", "model", "digest", "value", "likelihood", "history",
                            "restarts", "runs", "nodes", "seed", "interrupted", "values", "engine", "estimate",
-                           "sizes"})
+                           "estimate_note", "sizes", "bounds"})
 
 #: Nesting depth of each table in the file, per agent type: ``nu[n]``, ``pi[n][a]``,
 #: ``lam[n][o][n']`` (Moore); ``nu[n]``, ``pi[n][z][a]``, ``lam[n][z][n']`` (Mealy).

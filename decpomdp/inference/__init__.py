@@ -1,6 +1,7 @@
 """Inference on the policy-augmented DBN: the plan choosing an engine, the
 engines, exact evaluation, references and Monte Carlo simulation."""
 
+from .bounds import Bounds, BoundsWarning, upper_bounds
 from .engines import DENSE_LIMIT, ENGINES, Engine, EngineError, EStep, GroupPlan
 from .evaluation import ValueFunction, evaluate, value_function
 from .policy_network import PolicyNetwork, compile_network
@@ -10,6 +11,8 @@ from .scale import EvaluationError, RewardScale, reward_scale
 from .simulation import SimulationResult, simulate
 
 __all__ = [
+    "Bounds",
+    "BoundsWarning",
     "CostWarning",
     "DENSE_LIMIT",
     "ENGINES",
@@ -35,5 +38,6 @@ __all__ = [
     "reference_value",
     "reward_scale",
     "simulate",
+    "upper_bounds",
     "value_function",
 ]

@@ -18,12 +18,22 @@ policies can load it) with the solve's outcome added::
      "values": "exact",              # or "approximate": how "value" and "restarts" were computed
      "engine": {"name": "dense", "exact": true},   # the engine of "value" (clusters for "factored")
      "estimate": {"mean": ..., "stderr": ..., "interval": [lo, hi], "episodes": 20000,
-                  "horizon": 88, "seed": 0}}      # only where "values" is "approximate"
+                  "horizon": 88, "seed": 0},      # only where "values" is "approximate"
+     "bounds": {"mdp": 200.0, "qmdp": 178.0, "fib": 84.21, "best": 84.21, "gap": 100.72,
+                "missing": {}, "notes": {}}}      # upper bounds on the optimum; gap = best - value
 
 The file is strict JSON (no NaN or infinities): from one episode the standard
 error is undefined, so ``"stderr"`` and ``"interval"`` are ``null`` and the
 estimate's ``"note"`` says why; an estimate the time limit (or an interrupt)
 left out is ``"estimate": null`` with ``"estimate_note"``.
+
+``bounds`` holds the solve's upper bounds on the optimum
+(``SolveResult.bounds``, :class:`~decpomdp.solver.SolveResult`): a bound not
+computed is ``null``, with its reason under ``"missing"`` (``best`` and
+``gap`` are ``null`` where none was); ``"notes"`` names the bounds whose
+iteration the work limit stopped (looser, and by how much at most).  A solve
+with ``Settings.bounds`` False, and every file from before the bounds, has no
+``bounds``.
 
 ``history`` is the best run's; ``planner`` names the planner of each restart
 (:func:`decpomdp.planners.planner_names`); ``runs`` has every restart's history as columns,
@@ -118,7 +128,37 @@ def result_document(result, model, spec=None, settings=None) -> dict:
     elif result.estimate_note is not None:
         extra["estimate"] = None
         extra["estimate_note"] = result.estimate_note
+    if result.bounds is not None:
+        extra["bounds"] = bounds_document(result.bounds, result.value)
     return result.policy.to_dict(model.discount, **extra)
+
+
+#: The bounds of a result file, in order (:mod:`decpomdp.inference.bounds`).
+BOUND_NAMES = ("mdp", "qmdp", "fib")
+
+
+def bounds_document(bounds, value: float) -> dict:
+    """What a result file says of a solve's upper bounds: each bound (``null`` where not computed,
+    its reason under ``"missing"``), the tightest one and its ``gap`` above ``value`` (strict JSON:
+    a bound that is not a finite number is ``null`` too, with that reason).
+
+    Examples
+    --------
+    >>> from decpomdp.inference import Bounds
+    >>> bounds_document(Bounds({"mdp": 3.0, "qmdp": 2.5}, {"fib": "too much work"}, 0.9), 2.0)
+    {'mdp': 3.0, 'qmdp': 2.5, 'fib': None, 'best': 2.5, 'gap': 0.5, 'missing': {'fib': 'too much work'}, 'notes': {}}
+    """
+    values, missing = {}, dict(bounds.missing)
+    for name, v in bounds.values.items():
+        if math.isfinite(v):
+            values[name] = float(v)
+        else:
+            missing[name] = f"not a finite number ({v})"
+    best = min(values.values()) if values else None
+    doc = {name: values.get(name) for name in BOUND_NAMES}
+    doc.update(best=best, gap=None if best is None else best - value, missing=missing,
+               notes={name: note for name, note in bounds.notes.items() if name in values})
+    return doc
 
 
 def estimate_document(e, seed=None) -> dict:
@@ -204,6 +244,7 @@ def check_result(doc: dict, source: str = "result") -> None:
     ValueError: r.json: run 0: history column "likelihood" has 1 entries, "iteration" has 2
     """
     _check_number(doc, "value", source)
+    _check_bounds(doc.get("bounds"), source)  # absent from files before the bounds, and where not asked
     runs = doc.get("runs")
     if runs is not None:
         if not isinstance(runs, list):
@@ -217,6 +258,20 @@ def check_result(doc: dict, source: str = "result") -> None:
         if "history" not in doc:
             raise ValueError(f"{source}: no runs and no \"history\" to plot")
         _check_history(doc["history"], source)
+
+
+def _check_bounds(bounds, source: str) -> None:
+    """A result file's ``"bounds"``: numbers (or ``null``), and ``"missing"`` and ``"notes"`` objects of strings."""
+    if bounds is None:
+        return
+    if not isinstance(bounds, dict):
+        raise ValueError(f"{source}: \"bounds\" must be an object, not a {type(bounds).__name__}")
+    for key in (*BOUND_NAMES, "best", "gap"):
+        _check_number(bounds, key, f"{source}: bounds")
+    for key in ("missing", "notes"):
+        reasons = bounds.get(key, {})
+        if not isinstance(reasons, dict) or not all(isinstance(v, str) for v in reasons.values()):
+            raise ValueError(f"{source}: bounds: \"{key}\" must be an object of strings")
 
 
 def _check_number(doc: dict, key: str, where: str) -> None:

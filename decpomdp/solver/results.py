@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..controllers import JointPolicy
+from ..inference import Bounds
 from ..runs import RunResult
 
 
@@ -30,6 +31,21 @@ class SolveResult:
     estimate_note : str or None
         Why there is no estimate where the values are approximate (the time
         limit passed, an interrupt).
+    bounds : Bounds or None
+        Upper bounds on the optimum (:class:`~decpomdp.inference.Bounds`:
+        ``values`` of ``"mdp"``, ``"qmdp"`` and ``"fib"``, ``best``,
+        ``gap(value)``), computed once after the restarts at the solve's
+        discount; for each bound not computed (flat tables too large, too
+        much work, the time limit passed, an interrupt), ``missing`` says
+        why.  None where ``Settings.bounds`` is False.  The optimum lies in
+        ``[value, bounds.best]`` (where ``exact``).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> r = dp.solve(dp.models.dectiger(), nodes=2, restarts=2, max_iter=30)
+    >>> r.value <= r.bounds.best == r.bounds.values["fib"], r.bounds.gap(r.value) > 0
+    (True, True)
     """
 
     policy: JointPolicy
@@ -41,6 +57,7 @@ class SolveResult:
     exact: bool = True
     estimate: object = None
     estimate_note: str | None = None
+    bounds: Bounds | None = None
 
     @property
     def best(self) -> RunResult:

@@ -24,14 +24,16 @@ from .schedules import check_algorithm
 TIME_LIMIT_RESTARTS = 10_000
 
 #: Settings a resumed solve may change: they decide nothing its restarts compute (the episodes
-#: of the final Monte Carlo estimate).
-RESUME_FREE = ("episodes",)
+#: of the final Monte Carlo estimate, whether the upper bounds are computed beside the value).
+RESUME_FREE = ("episodes", "bounds")
 
 _EM = EMOptions()
 
 #: The settings files of earlier versions may lack, and what they meant: before accelerated EM
 #: a solve ran plain EM alone; before the factored engine no value was simulated (nor clustered).
-_LEGACY = {"accelerate": "none", "algorithm": "em", "episodes": 0, "clusters": None}
+#: Before the upper bounds none were computed, but they decide nothing the restarts compute
+#: (:data:`RESUME_FREE`): a resumed old checkpoint has them, as a new solve does.
+_LEGACY = {"accelerate": "none", "algorithm": "em", "episodes": 0, "clusters": None, "bounds": True}
 
 
 def check_nodes(nodes):
@@ -51,6 +53,23 @@ def check_nodes(nodes):
             raise SettingsError("nodes: an empty list of controller sizes")
         return tuple(check_int("nodes", n, 1) for n in nodes)
     return check_int("nodes", nodes, 1)  # the agents' count is checked with the model (check_sizes)
+
+
+def check_bool(name: str, value) -> bool:
+    """``value`` as a bool, refused unless it is one (not 0 or 1, not a string, where ``"false"`` would be true).
+
+    Examples
+    --------
+    >>> check_bool("bounds", False)
+    False
+    >>> check_bool("bounds", "no")
+    Traceback (most recent call last):
+    ...
+    decpomdp.em.options.SettingsError: bounds must be True or False, got 'no'
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise SettingsError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 @dataclass(frozen=True)
@@ -86,6 +105,13 @@ class Settings:
         Monte Carlo episodes that estimate the best policy's value, >= 0,
         where the reported value is an approximation (the factored engine's);
         0: none.  Exact values are never simulated.
+    bounds : bool
+        Compute upper bounds on the optimum beside the value
+        (``SolveResult.bounds``, :class:`~decpomdp.solver.SolveResult`,
+        :mod:`decpomdp.inference.bounds`), after the restarts, where the
+        model's flat joint tables fit and within
+        :data:`~decpomdp.solver.BOUNDS_WORK` products per iteration;
+        they change nothing else.
 
     Examples
     --------
@@ -111,6 +137,7 @@ class Settings:
     algorithm: str = "pipeline"
     clusters: object = _EM.clusters
     episodes: int = 20000
+    bounds: bool = True
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -118,6 +145,7 @@ class Settings:
         for name in EMOptions.names():
             set_(self, name, getattr(em, name))
         set_(self, "episodes", check_int("episodes", self.episodes, 0))
+        set_(self, "bounds", check_bool("bounds", self.bounds))
         set_(self, "nodes", check_nodes(self.nodes))
         set_(self, "restarts", check_int("restarts", self.restarts, 1))
         if self.seed is not None:

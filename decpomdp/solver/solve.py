@@ -13,9 +13,10 @@ import warnings
 
 from ..controllers import random_policy
 from ..em import result_from_state
-from ..files import check_memory
+from ..files import ResourceError, check_memory
 from ..models import check_model
 from ..inference import simulate
+from ..inference.bounds import TIME_UP, Bounds, BoundsWarning, upper_bounds
 from ..inference.plan import CostWarning
 from ..inference.simulation import check_simulation_memory
 from ..planners import PlannerError
@@ -36,6 +37,14 @@ LONG_E_STEP = 600.0
 #: A solve whose first E-step (which always runs, so that there is a result) is estimated to pass
 #: the time limit by more than this many seconds is refused; by less, it is warned of.
 OVERRUN = 60.0
+
+#: Products each iteration of a solve's upper bounds may take, about a second (``max_work`` of
+#: :func:`~decpomdp.inference.upper_bounds`: an iteration stopped there still gives a certified
+#: bound, only looser).  A limit on work, not on seconds: a solve's bounds do not depend on the machine.
+BOUNDS_WORK = 10 ** 9
+
+#: The bounds a solve computes.
+BOUND_NAMES = ("mdp", "qmdp", "fib")
 
 
 def _format_seconds(seconds: float) -> str:
@@ -288,11 +297,60 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     return result
 
 
+def solve_bounds(model, settings: Settings, clock: Clock | None = None, interrupted: bool = False) -> tuple:
+    """A solve's upper bounds on the optimum (:func:`~decpomdp.inference.upper_bounds` at the
+    solve's discount, each iteration within :data:`BOUNDS_WORK` products, cut by ``clock``'s
+    deadline): ``(bounds, interrupted)``.  Never a failure: what keeps a bound from being
+    computed is its reason in ``bounds.missing`` (the flat tables too large for the memory
+    limit or the work limit, the time limit passed, an interrupt; anything else with a
+    :class:`~decpomdp.inference.BoundsWarning`), so the solve's result always comes back.
+
+    Returns
+    -------
+    (Bounds or None, bool)
+        None where ``settings.bounds`` is False; whether an interrupt came while they were computed.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> b, _ = solve_bounds(dp.models.dectiger(), Settings(discount=0.9))
+    >>> sorted(b.values), b.missing
+    (['fib', 'mdp', 'qmdp'], {})
+    >>> solve_bounds(dp.models.dectiger(), Settings(), interrupted=True)[0].missing["fib"]
+    'the solve was interrupted'
+    """
+    if not settings.bounds:
+        return None, interrupted
+    gamma = model.discount if settings.discount is None else settings.discount
+
+    def none(reason):
+        return Bounds({}, {name: reason for name in BOUND_NAMES}, gamma)
+
+    if interrupted:
+        return none("the solve was interrupted"), True  # it returns at once, with what it has
+    if clock is not None and clock.late():
+        return none(TIME_UP), False
+    try:
+        with watching(clock):  # the deadline cuts a long iteration (upper_bounds keeps what was done)
+            return upper_bounds(model, gamma, BOUND_NAMES, max_work=BOUNDS_WORK), False
+    except KeyboardInterrupt:  # the policy and its value stand; only the bounds are missing
+        return none("the solve was interrupted"), True
+    except (ResourceError, MemoryError) as exc:
+        return none(f"out of memory ({exc})" if isinstance(exc, MemoryError) else str(exc)), False
+    except Exception as exc:  # noqa: BLE001 -- a solve's result must not be lost to its bounds
+        warnings.warn(f"upper bounds of {model.name} not computed: {type(exc).__name__}: {exc}", BoundsWarning,
+                      stacklevel=2)
+        return none(f"failed: {type(exc).__name__}: {exc}"), False
+
+
 def _result(model, settings, runs: dict, interrupted: bool, clock: Clock) -> SolveResult:
-    """The best of ``runs``, with a Monte Carlo estimate where its value is approximate (within the
-    time limit: an estimate the deadline cuts is left out, and ``estimate_note`` says why)."""
+    """The best of ``runs``, with its upper bounds (:func:`solve_bounds`) and a Monte Carlo
+    estimate where its value is approximate (within the time limit: an estimate the deadline cuts
+    is left out, and ``estimate_note`` says why)."""
     ordered = [runs[k] for k in sorted(runs)]
     best = max(ordered, key=lambda r: r.value)
+    # First the bounds: within BOUNDS_WORK they take about a second at most, the estimate may take long.
+    bounds, interrupted = solve_bounds(model, settings, clock, interrupted)
     exact, estimate, note = True, None, None
     if settings.episodes > 0 or not interrupted:
         exact = settings.engines.reported().plan(model, best.policy).exact  # the engine of the reported values
@@ -306,7 +364,8 @@ def _result(model, settings, runs: dict, interrupted: bool, clock: Clock) -> Sol
             except TimeUp:
                 note = "not simulated: the time limit passed"
     return SolveResult(policy=best.policy, value=best.value, likelihood=best.likelihood, history=best.history,
-                       runs=ordered, interrupted=interrupted, exact=exact, estimate=estimate, estimate_note=note)
+                       runs=ordered, interrupted=interrupted, exact=exact, estimate=estimate, estimate_note=note,
+                       bounds=bounds)
 
 
 
