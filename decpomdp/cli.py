@@ -290,6 +290,9 @@ def _summary(result, model, settings) -> list:
     if sizes != asked:
         why = start.sizes or f"the planner {start.name!r} made them so"
         lines[-1] += f"; not the {asked[0] if len(set(asked)) == 1 else _sizes(asked)} nodes asked: {why}"
+    tied = [c for c in best.policy.ties if len(c) > 1]
+    if tied:
+        lines.append("  tied: " + "; ".join(f"agents {', '.join(map(str, c))} share one controller" for c in tied))
     return lines
 
 

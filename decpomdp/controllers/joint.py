@@ -54,7 +54,7 @@ AGENT_TYPES = {"moore": FSC, "mealy": Mealy}
 #: (see :mod:`decpomdp.solver.document`); others are reported with a :class:`PolicyWarning`.
 DOCUMENT_KEYS = frozenset({"format", "discount", "agents", "model", "digest", "value", "likelihood", "history",
                            "restarts", "runs", "nodes", "seed", "interrupted", "values", "engine", "estimate",
-                           "estimate_note", "sizes", "bounds"})
+                           "estimate_note", "sizes", "tied", "bounds"})
 
 #: Nesting depth of each table in the file, per agent type: ``nu[n]``, ``pi[n][a]``,
 #: ``lam[n][o][n']`` (Moore); ``nu[n]``, ``pi[n][z][a]``, ``lam[n][z][n']`` (Mealy).
@@ -164,6 +164,16 @@ class BoundPolicy:
     owners: tuple
 
 
+def _same_controller(a: Controller, b: Controller) -> bool:
+    """One object, or the same kind with equal tables over the same indices."""
+    if a is b:
+        return True
+    if type(a) is not type(b) or a.nodes != b.nodes or sorted(a.tables) != sorted(b.tables):
+        return False
+    return all(a.tables[k].inds == b.tables[k].inds and np.array_equal(a.tables[k].data, b.tables[k].data)
+               for k in a.tables)
+
+
 class JointPolicy:
     """One controller per agent.
 
@@ -209,6 +219,28 @@ class JointPolicy:
     def tied(cls, controller: Controller, n_agents: int) -> "JointPolicy":
         """All agents share one controller (parameters tied)."""
         return cls([controller] * n_agents)
+
+    @property
+    def ties(self) -> list:
+        """The classes of agents whose controllers are the same (one object, or equal tables of the
+        same kind, as after a tied policy is saved and read back): sorted tuples of agent indices,
+        in the order of their first agent.
+
+        Examples
+        --------
+        >>> c = FSC.uniform(2, 3, 2)
+        >>> JointPolicy([c, c, FSC.uniform(2, 3, 3)]).ties
+        [(0, 1), (2,)]
+        """
+        classes: list = []
+        for i, c in enumerate(self.controllers):
+            for members in classes:
+                if _same_controller(self.controllers[members[0]], c):
+                    members.append(i)
+                    break
+            else:
+                classes.append([i])
+        return [tuple(m) for m in classes]
 
     @property
     def structure(self) -> tuple:

@@ -22,6 +22,7 @@ from .flat import from_joint_tables, joint_tables, make_agents
 from .formats import DpomdpParseError, NdpomdpParseError, NdpomdpWarning, load_dpomdp, load_ndpomdp, save_dpomdp
 from .io import FlatteningWarning, load, save
 from .model import Agent, DecPOMDP, ModelError, check_model
+from .symmetry import interchangeable_agents, is_symmetric, swap_is_symmetry
 from .registry import BUILTINS, Builtin, get, names
 
 __all__ = [
@@ -30,15 +31,17 @@ __all__ = [
     "Builtin",
     "DecPOMDP",
     "DpomdpParseError",
+    "FlatteningWarning",
     "ModelError",
     "NdpomdpParseError",
-    "FlatteningWarning",
     "NdpomdpWarning",
     "broadcast_channel",
     "dectiger",
     "firefighting",
     "from_joint_tables",
     "get",
+    "interchangeable_agents",
+    "is_symmetric",
     "joint_tables",
     "layout",
     "load",
@@ -54,4 +57,5 @@ __all__ = [
     "save",
     "save_dpomdp",
     "sensor_network",
+    "swap_is_symmetry",
 ]

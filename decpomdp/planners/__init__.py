@@ -4,8 +4,9 @@ A planner is any callable ``planner(context)`` returning a policy, a
 sequence of policies or a run (:mod:`.base`); the solver runs every one the
 same way.  Built in:
 
-* ``em``, ``improve``, ``mealy`` (:mod:`.em_starts`): EM from a random Moore FSC, the
-  same polished by improvement sweeps, EM from a random Mealy controller;
+* ``em``, ``improve``, ``tied``, ``mealy`` (:mod:`.em_starts`): EM from a random Moore FSC,
+  the same polished by improvement sweeps, the same with one controller shared by each class
+  of interchangeable agents, EM from a random Mealy controller;
 * ``periodic`` (:mod:`.periodic`): an MBDP search (:mod:`.mbdp`) into a
   periodic controller, with EM and sweeps from it;
 * ``open-loop`` (:mod:`.open_loop`): the best one-node policy, swept and grown;
@@ -18,7 +19,7 @@ theirs under the ``decpomdp.planners`` entry points (:mod:`.registry`).
 
 from .base import Context, PlannerError, run_planner
 from .baselines import baseline_policy, firefighting_baseline, myopic_policy, recycling_team_baseline
-from .em_starts import EMPlanner, ImprovePlanner, MealyPlanner
+from .em_starts import EMPlanner, ImprovePlanner, MealyPlanner, TiedPlanner
 from .improve import GAIN_TOL, Grower, Improver, grow_run, grown, improve_run, round_policy
 from .mbdp import MbdpResult, TreeLayer, mbdp_search, mbdp_start
 from .open_loop import OpenLoopPlanner, best_open_loop, best_open_loop_by_groups, max_sum, one_node_policy
@@ -38,6 +39,7 @@ __all__ = [
     "OpenLoopPlanner",
     "PeriodicPlanner",
     "PlannerError",
+    "TiedPlanner",
     "TreeLayer",
     "baseline_policy",
     "firefighting_baseline",

@@ -1,5 +1,6 @@
 """The planners built on EM alone: from a random Moore FSC (the paper's), the same polished by
-improvement sweeps, and from a random Mealy controller.
+improvement sweeps, the same with one controller shared by each class of interchangeable agents,
+and from a random Mealy controller.
 
 Each draws its start from the restart's generator only when it starts
 afresh; on resume it continues the saved EM state, so a restart's result is
@@ -10,8 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..controllers import random_policy
+from ..controllers import FSC, JointPolicy, check_sizes, random_policy
 from ..em import run_em
+from ..models import interchangeable_agents
 from ..runs import RunResult, StopReason
 from .improve import improve_run
 from .registry import builtin
@@ -87,6 +89,85 @@ class ImprovePlanner(EMPlanner):
         if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
             run = improve_run(context, run)
         return _named(run, self.name)
+
+
+def tie(policy: JointPolicy, classes) -> JointPolicy:
+    """``policy`` with every agent of each class given its class's first agent's controller.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> tie(dp.random_policy(dp.models.dectiger(3), 2, seed=0), [(0, 2), (1,)]).ties
+    [(0, 2), (1,)]
+    """
+    controllers = list(policy.controllers)
+    for members in classes:
+        for i in members[1:]:
+            controllers[i] = controllers[members[0]]
+    return JointPolicy(controllers)
+
+
+def shared_classes(model, nodes) -> list:
+    """The classes of interchangeable agents (:func:`decpomdp.models.interchangeable_agents`) split
+    where the sizes asked differ, so that each class can share one controller."""
+    sizes = check_sizes(nodes, model.n_agents)
+    out = []
+    for members in interchangeable_agents(model):
+        by_size: dict = {}
+        for i in members:
+            by_size.setdefault(sizes[i], []).append(i)
+        out += [tuple(v) for v in by_size.values()]
+    return sorted(out)
+
+
+def _agents(members) -> str:
+    return f"agent{'s' if len(members) > 1 else ''} {', '.join(map(str, members))}"
+
+
+@builtin("tied")
+@dataclass(frozen=True)
+class TiedPlanner(ImprovePlanner):
+    """:class:`ImprovePlanner` with one random Moore FSC shared by each class of interchangeable
+    agents (:func:`decpomdp.models.interchangeable_agents`): EM pools the class's counts into its
+    one controller and the sweeps change it for all of them at once, so the search runs in one
+    agent's controller space.  On a model without interchangeable agents it is ``improve``.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> r = dp.solve(dp.models.dectiger(3), algorithm="tied", nodes=2, restarts=1, max_iter=30)
+    >>> r.runs[0].planner, r.policy.ties
+    ('tied', [(0, 1, 2)])
+    """
+
+    name = "tied"
+
+    def describe(self, model, settings) -> str:
+        shared = [c for c in shared_classes(model, settings.nodes) if len(c) > 1]
+        if not shared:
+            return super().describe(model, settings) + " (no interchangeable agents: nothing tied)"
+        nodes = check_sizes(settings.nodes, model.n_agents)
+        what = "; ".join(f"{_agents(c)} share one of {nodes[c[0]]} node{'s' if nodes[c[0]] != 1 else ''}"
+                         for c in shared)
+        return f"EM from random Moore controllers tied across interchangeable agents ({what}), then rounding and " \
+               "greedy sweeps"
+
+    def start(self, context):
+        classes = shared_classes(context.model, context.settings.nodes)
+        state = context.state
+        if state is not None:  # a checkpoint keeps each agent's tables: tie them again
+            if state.policy is not None:
+                state.policy = tie(state.policy, classes)
+            state.best_policy = tie(state.best_policy, classes)
+            return None
+        sizes = check_sizes(context.settings.nodes, context.model.n_agents)
+        controllers = [None] * context.model.n_agents
+        for members in classes:
+            agent = context.model.agents[members[0]]
+            shared = FSC.random(sizes[members[0]], agent.action.size, agent.observation.size, context.rng)
+            for i in members:
+                controllers[i] = shared
+        return JointPolicy(controllers)
 
 
 @builtin("mealy")

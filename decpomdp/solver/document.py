@@ -15,6 +15,7 @@ policies can load it) with the solve's outcome added::
                                              "value": [...], "seconds": [...]}}, ...],
      "nodes": 3, "seed": 0, "interrupted": false,
      "sizes": [15, 15],              # the nodes each agent's controller reached
+     "tied": [[0, 1]],               # agents sharing one controller (only where some do)
      "values": "exact",              # or "approximate": how "value" and "restarts" were computed
      "engine": {"name": "dense", "exact": true},   # the engine of "value" (clusters for "factored")
      "estimate": {"mean": ..., "stderr": ..., "interval": [lo, hi], "episodes": 20000,
@@ -119,6 +120,9 @@ def result_document(result, model, spec=None, settings=None) -> dict:
             summary["values"] = "exact" if used.exact else "approximate"
     extra["interrupted"] = result.interrupted
     extra["sizes"] = controller_sizes(result.policy)  # reached: growth and periodic starts change them
+    tied = [list(c) for c in result.policy.ties if len(c) > 1]
+    if tied:  # the policy file stores each agent's tables; this says which are one controller
+        extra["tied"] = tied
     # The engine of the reported values (decpomdp evaluate's, with the solve's clusters).
     report = (settings.engines.reported() if settings is not None else EngineChoice()).plan(model, result.policy)
     extra["values"] = "exact" if result.exact else "approximate"

@@ -16,6 +16,8 @@ on every model) by starts drawn from restart ``k``'s own seed
   ``algorithm="em"``) with rounding and sweeps; restart 0 is always this
   one, so a solve never ends below plain EM's first restart;
 * ``periodic`` (layers x width): MBDP periodic starts, EM and sweeps from them;
+* ``tied`` (above two agents, where some agents are interchangeable): the
+  same with one controller shared by each class of interchangeable agents;
 * ``mealy``: EM from a random 1-node Mealy controller, or, where its EM is
   not cheap, the periodic start :data:`FALLBACK`;
 * ``open-loop``: the best one-node policy, swept and grown.
@@ -31,13 +33,15 @@ import dataclasses
 from dataclasses import dataclass
 
 from ..em.options import SettingsError
-from ..planners import (ImprovePlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner, PlannerError, get_planner,
-                        planner_names)
+from ..models import interchangeable_agents
+from ..planners import (ImprovePlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner, PlannerError, TiedPlanner,
+                        get_planner, planner_names)
 from ..planners.base import describe_planner, sizes_note
 from ..planners.periodic import CHEAP, interface_entries
 from ..planners.registry import reserve
 
 _IMPROVE = ImprovePlanner()
+_TIED = TiedPlanner()
 
 #: Two agents: restart k's planner.  Each start is there because it reaches a benchmark's best
 #: known value that the others miss (``python benchmarks/quality.py``, ``benchmarks/results/quality.md``);
@@ -47,7 +51,9 @@ SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0), MealyPlanner(1), PeriodicPlanner(5,
 
 #: More than two agents: every other restart is EM's with sweeps.  MBDP's joint trees (width ** agents)
 #: force narrow layers there, and EM from random starts finds the sensor networks' best values.
-SCHEDULE_MANY = (_IMPROVE, PeriodicPlanner(3, 0), _IMPROVE, OpenLoopPlanner(), _IMPROVE, MealyPlanner(1),
+#: Where some agents are interchangeable, restart 2 ties their controllers (``tied``; elsewhere
+#: it is ``improve``).
+SCHEDULE_MANY = (_IMPROVE, PeriodicPlanner(3, 0), _TIED, OpenLoopPlanner(), _IMPROVE, MealyPlanner(1),
                  _IMPROVE, PeriodicPlanner(4, 0))
 
 #: A Mealy start whose EM is not cheap is replaced by this periodic start.
@@ -100,6 +106,8 @@ class Pipeline:
     def planner_for(self, model, settings, k: int) -> tuple:
         schedule = SCHEDULE if model.n_agents <= 2 else SCHEDULE_MANY
         planner = schedule[k % len(schedule)]
+        if isinstance(planner, TiedPlanner) and all(len(c) == 1 for c in interchangeable_agents(model)):
+            planner = _IMPROVE  # nothing to tie
         if isinstance(planner, MealyPlanner):
             sizes = [planner.nodes * (a.observation.size + 1) for a in model.agents]
             if interface_entries(model, sizes) > CHEAP:
