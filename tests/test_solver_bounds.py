@@ -258,13 +258,13 @@ def test_with_the_mdp_iteration_stopped_too_every_bound_is_looser_still_above_an
 
 
 @pytest.mark.slow
-def test_a_solve_past_its_time_limit_skips_the_bounds_without_building_anything(monkeypatch):
-    calls = []
-    monkeypatch.setattr(solve_module, "upper_bounds", lambda *a, **k: calls.append(a))
+def test_a_time_limited_solve_computes_its_bounds_first_so_the_deadline_leaves_them_in():
     r = dp.solve(dp.models.dectiger(), nodes=2, restarts=1, max_iter=10 ** 6, tol=-1, algorithm="em",
                  time_limit=0.3)
-    assert r.best.stopped == "time_limit" and calls == []
-    assert r.bounds.values == {} and r.bounds.missing == {n: "the time limit passed" for n in NAMES}
+    assert r.best.stopped == "time_limit"
+    untimed = dp.solve(dp.models.dectiger(), nodes=2, restarts=1, max_iter=2, algorithm="em")
+    assert r.bounds.values == untimed.bounds.values and r.bounds.missing == {}
+    assert r.value <= r.bounds.best
 
 
 class _Deadline:

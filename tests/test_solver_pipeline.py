@@ -36,10 +36,10 @@ def test_the_schedule_takes_turns(problems):
     assert [p.layers for p in pipeline.SCHEDULE if isinstance(p, dp.planners.PeriodicPlanner)] == [3, 5, 3, 4, 3]
     # Above two agents every other restart is EM's (with its sweeps); restart 2 ties the controllers of
     # interchangeable agents where there are some.
-    many = [schedule.planner_for(dp.models.get("dectiger:3"), Settings(), k)[0] for k in range(5)]
-    assert many == ["improve", "periodic", "tied", "open-loop", "improve"]
-    fire = [schedule.planner_for(dp.models.get("firefighting:3"), Settings(), k)[0] for k in range(5)]
-    assert fire == ["improve", "periodic", "improve", "open-loop", "improve"]
+    many = [schedule.planner_for(dp.models.get("dectiger:3"), Settings(), k)[0] for k in range(6)]
+    assert many == ["improve", "periodic", "tied", "open-loop", "looped-trees", "mealy"]
+    fire = [schedule.planner_for(dp.models.get("firefighting:3"), Settings(), k)[0] for k in range(6)]
+    assert fire == ["improve", "periodic", "improve", "open-loop", "improve", "mealy"]
     # A 1-node Mealy controller on Mars is 256 x 9^2 interface entries: not cheap, a periodic start instead.
     mars = dp.load(problems / "Mars.dpomdp", discount=0.9)
     assert schedule.planner_for(mars, Settings(), 2)[1] == pipeline.FALLBACK

@@ -7,6 +7,8 @@ same way.  Built in:
 * ``em``, ``improve``, ``tied``, ``mealy`` (:mod:`.em_starts`): EM from a random Moore FSC,
   the same polished by improvement sweeps, the same with one controller shared by each class
   of interchangeable agents, EM from a random Mealy controller;
+* ``looped-trees`` (:mod:`.looped_trees`): every policy tree of a small horizon, shared by
+  interchangeable agents, looped back to its root and evaluated exactly;
 * ``periodic`` (:mod:`.periodic`): an MBDP search (:mod:`.mbdp`) into a
   periodic controller, with EM and sweeps from it;
 * ``open-loop`` (:mod:`.open_loop`): the best one-node policy, swept and grown;
@@ -20,6 +22,7 @@ theirs under the ``decpomdp.planners`` entry points (:mod:`.registry`).
 from .base import Context, PlannerError, run_planner
 from .baselines import baseline_policy, firefighting_baseline, myopic_policy, recycling_team_baseline
 from .em_starts import EMPlanner, ImprovePlanner, MealyPlanner, TiedPlanner
+from .looped_trees import LoopedTreesPlanner, looped_tree
 from .improve import GAIN_TOL, Grower, Improver, grow_run, grown, improve_run, round_policy
 from .mbdp import MbdpResult, TreeLayer, mbdp_search, mbdp_start
 from .open_loop import OpenLoopPlanner, best_open_loop, best_open_loop_by_groups, max_sum, one_node_policy
@@ -34,6 +37,7 @@ __all__ = [
     "Grower",
     "ImprovePlanner",
     "Improver",
+    "LoopedTreesPlanner",
     "MbdpResult",
     "MealyPlanner",
     "OpenLoopPlanner",
@@ -47,6 +51,7 @@ __all__ = [
     "grow_run",
     "grown",
     "improve_run",
+    "looped_tree",
     "max_sum",
     "mbdp_search",
     "mbdp_start",

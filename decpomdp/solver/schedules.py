@@ -18,6 +18,9 @@ on every model) by starts drawn from restart ``k``'s own seed
 * ``periodic`` (layers x width): MBDP periodic starts, EM and sweeps from them;
 * ``tied`` (above two agents, where some agents are interchangeable): the
   same with one controller shared by each class of interchangeable agents;
+* ``looped-trees`` (the same models): every policy tree of the largest
+  horizon within its budget, shared by each class, looped back to its root,
+  evaluated exactly, the best swept;
 * ``mealy``: EM from a random 1-node Mealy controller, or, where its EM is
   not cheap, the periodic start :data:`FALLBACK`;
 * ``open-loop``: the best one-node policy, swept and grown.
@@ -34,14 +37,15 @@ from dataclasses import dataclass
 
 from ..em.options import SettingsError
 from ..models import interchangeable_agents
-from ..planners import (ImprovePlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner, PlannerError, TiedPlanner,
-                        get_planner, planner_names)
+from ..planners import (ImprovePlanner, LoopedTreesPlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner,
+                        PlannerError, TiedPlanner, get_planner, planner_names)
 from ..planners.base import describe_planner, sizes_note
 from ..planners.periodic import CHEAP, interface_entries
 from ..planners.registry import reserve
 
 _IMPROVE = ImprovePlanner()
 _TIED = TiedPlanner()
+_TREES = LoopedTreesPlanner()
 
 #: Two agents: restart k's planner.  Each start is there because it reaches a benchmark's best
 #: known value that the others miss (``python benchmarks/quality.py``, ``benchmarks/results/quality.md``);
@@ -51,9 +55,9 @@ SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0), MealyPlanner(1), PeriodicPlanner(5,
 
 #: More than two agents: every other restart is EM's with sweeps.  MBDP's joint trees (width ** agents)
 #: force narrow layers there, and EM from random starts finds the sensor networks' best values.
-#: Where some agents are interchangeable, restart 2 ties their controllers (``tied``; elsewhere
-#: it is ``improve``).
-SCHEDULE_MANY = (_IMPROVE, PeriodicPlanner(3, 0), _TIED, OpenLoopPlanner(), _IMPROVE, MealyPlanner(1),
+#: Where some agents are interchangeable, restart 2 ties their controllers (``tied``) and restart 4
+#: searches every looped tree they can share (``looped-trees``); elsewhere both are ``improve``.
+SCHEDULE_MANY = (_IMPROVE, PeriodicPlanner(3, 0), _TIED, OpenLoopPlanner(), _TREES, MealyPlanner(1),
                  _IMPROVE, PeriodicPlanner(4, 0))
 
 #: A Mealy start whose EM is not cheap is replaced by this periodic start.
@@ -74,17 +78,20 @@ class Every:
 def redrawn(planner):
     """The planner of a later round of the pipeline in place of ``planner``: a periodic start from a
     random periodic controller instead of the MBDP search, EM with sweeps from a random Moore FSC
-    instead of the open-loop start; the others (random starts already) as they are.
+    instead of the open-loop start, tied EM instead of the (exhaustive, seedless) looped trees;
+    the others (random starts already) as they are.
 
     Examples
     --------
-    >>> redrawn(PeriodicPlanner(3, 1)), redrawn(OpenLoopPlanner()).name
-    (PeriodicPlanner(layers=3, extra=1, start='random'), 'improve')
+    >>> redrawn(PeriodicPlanner(3, 1)), redrawn(OpenLoopPlanner()).name, redrawn(LoopedTreesPlanner()).name
+    (PeriodicPlanner(layers=3, extra=1, start='random'), 'improve', 'tied')
     """
     if isinstance(planner, PeriodicPlanner):
         return dataclasses.replace(planner, start="random")
     if isinstance(planner, OpenLoopPlanner):
         return _IMPROVE
+    if isinstance(planner, LoopedTreesPlanner):
+        return _TIED
     return planner
 
 
@@ -106,7 +113,8 @@ class Pipeline:
     def planner_for(self, model, settings, k: int) -> tuple:
         schedule = SCHEDULE if model.n_agents <= 2 else SCHEDULE_MANY
         planner = schedule[k % len(schedule)]
-        if isinstance(planner, TiedPlanner) and all(len(c) == 1 for c in interchangeable_agents(model)):
+        if isinstance(planner, (TiedPlanner, LoopedTreesPlanner)) and all(
+                len(c) == 1 for c in interchangeable_agents(model)):
             planner = _IMPROVE  # nothing to tie
         if isinstance(planner, MealyPlanner):
             sizes = [planner.nodes * (a.observation.size + 1) for a in model.agents]

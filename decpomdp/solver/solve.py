@@ -207,6 +207,11 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     # The time limit counts over the whole solve: a resumed one has ``elapsed`` of it behind it.
     clock = Clock.started(None if limit is None else max(limit - elapsed, 0.0), elapsed)
     check_solve(model, settings, None if limit is None else max(limit - elapsed, 0.0))
+    # The bounds do not depend on the policy: a time-limited solve computes them first (within
+    # BOUNDS_WORK, about a second), since its restarts run until the deadline.
+    bounds = solve_bounds(model, settings, clock) if limit is not None else None
+    if bounds is not None and bounds[1]:
+        raise KeyboardInterrupt("interrupted before any policy was evaluated")
     writer = None
     if execution.checkpoint is not None:
         writer = (execution.checkpoint if isinstance(execution.checkpoint, Checkpointer)
@@ -289,7 +294,7 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
                                         planner=name)
     if not runs and not failures:
         raise KeyboardInterrupt("interrupted before any policy was evaluated")
-    result = _result(model, settings, runs, interrupted, clock) if runs else None
+    result = _result(model, settings, runs, interrupted, clock, bounds) if runs else None
     if not interrupted:
         save()
     if failures:
@@ -343,14 +348,18 @@ def solve_bounds(model, settings: Settings, clock: Clock | None = None, interrup
         return none(f"failed: {type(exc).__name__}: {exc}"), False
 
 
-def _result(model, settings, runs: dict, interrupted: bool, clock: Clock) -> SolveResult:
-    """The best of ``runs``, with its upper bounds (:func:`solve_bounds`) and a Monte Carlo
+def _result(model, settings, runs: dict, interrupted: bool, clock: Clock, bounds=None) -> SolveResult:
+    """The best of ``runs``, with its upper bounds (``bounds``: :func:`solve_bounds`'s, computed
+    now where not given) and a Monte Carlo
     estimate where its value is approximate (within the time limit: an estimate the deadline cuts
     is left out, and ``estimate_note`` says why)."""
     ordered = [runs[k] for k in sorted(runs)]
     best = max(ordered, key=lambda r: r.value)
     # First the bounds: within BOUNDS_WORK they take about a second at most, the estimate may take long.
-    bounds, interrupted = solve_bounds(model, settings, clock, interrupted)
+    if bounds is None:
+        bounds, interrupted = solve_bounds(model, settings, clock, interrupted)
+    else:
+        bounds = bounds[0]
     exact, estimate, note = True, None, None
     if settings.episodes > 0 or not interrupted:
         exact = settings.engines.reported().plan(model, best.policy).exact  # the engine of the reported values

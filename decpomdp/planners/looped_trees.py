@@ -1,0 +1,153 @@
+"""Looped policy trees: every deterministic policy tree of a small horizon, shared by each class of
+interchangeable agents, with its leaves looping back to its root.
+
+A policy tree of horizon ``H`` acts at its root, branches on each observation
+and acts again, ``H`` times; looping its leaves back to the root makes it a
+controller of ``sum_{d < H} O^d`` nodes that repeats the tree for ever.  Where
+the agents are interchangeable (:func:`decpomdp.models.interchangeable_agents`)
+one tree serves a whole class, so the candidates number ``A^nodes`` per class
+instead of per agent, and every one of them is evaluated exactly: the largest
+horizon whose candidates fit :attr:`LoopedTreesPlanner.budget` is searched
+exhaustively, the best kept and then improved by greedy sweeps.
+
+This finds what EM's local search misses where the good policies gather
+information for a few steps and then act on it together: on Dec-Tiger with
+three agents, "listen twice and open the door opposite to the side heard
+twice, else listen once more" is such a tree (horizon 3, 7 nodes).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+from ..controllers import FSC, JointPolicy
+from ..inference import reward_scale
+from ..runs import Record, RunResult, StopReason
+from .em_starts import shared_classes
+from .improve import improve_run
+from .registry import builtin
+
+#: Candidates the exhaustive search evaluates at most (each an exact evaluation).
+TREE_BUDGET = 3000
+
+
+def tree_nodes(horizon: int, observations: int) -> int:
+    """The nodes of a policy tree of ``horizon`` steps: ``sum_{d < horizon} observations^d``.
+
+    Examples
+    --------
+    >>> tree_nodes(3, 2)
+    7
+    """
+    return sum(observations ** d for d in range(horizon))
+
+
+def looped_tree(actions, observations: int, n_actions: int) -> FSC:
+    """The deterministic controller of the policy tree whose nodes, breadth first from the root, do
+    ``actions``, with every leaf looping back to the root (node 0).
+
+    Examples
+    --------
+    Listen, then open the door opposite to the side heard (Dec-Tiger's actions: listen,
+    open-left, open-right; observations: hear-left, hear-right), then again:
+
+    >>> c = looped_tree([0, 2, 1], observations=2, n_actions=3)
+    >>> c.lam.argmax(axis=2).tolist()
+    [[1, 2], [0, 0], [0, 0]]
+    """
+    n = len(actions)
+    successors = [[observations * i + 1 + o if observations * i + 1 + o < n else 0 for o in range(observations)]
+                  for i in range(n)]
+    return FSC.deterministic([int(a) for a in actions], successors, n_actions)
+
+
+def search_horizon(model, classes, budget: int = TREE_BUDGET) -> int:
+    """The largest horizon whose looped trees, one per class of ``classes``, number at most
+    ``budget`` (1: one-node policies, always searched).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> search_horizon(dp.models.dectiger(3), [(0, 1, 2)])
+    3
+    """
+    def count(h):
+        return math.prod(model.agents[c[0]].action.size ** tree_nodes(h, model.agents[c[0]].observation.size)
+                         for c in classes)
+
+    horizon = 1
+    while count(horizon + 1) <= budget:
+        horizon += 1
+    return horizon
+
+
+@builtin("looped-trees")
+@dataclass(frozen=True)
+class LoopedTreesPlanner:
+    """Every looped policy tree of the largest horizon within ``budget`` candidates, one tree per
+    class of interchangeable agents, evaluated exactly; the best, improved by greedy sweeps.
+
+    Examples
+    --------
+    A small budget searches horizon 2 (27 trees shared by Dec-Tiger's three agents); the
+    default's horizon 3 (2,187 trees) finds "listen twice, then open" (19.0822):
+
+    >>> import decpomdp as dp
+    >>> from decpomdp.planners import register_planner
+    >>> register_planner("looped-trees-27", LoopedTreesPlanner(budget=27))
+    >>> r = dp.solve(dp.models.dectiger(3), algorithm="looped-trees-27", restarts=1, bounds=False)
+    >>> r.policy.ties, [c.size for c in r.policy.controllers], r.value == dp.evaluate(dp.models.dectiger(3), r.policy)
+    ([(0, 1, 2)], [3, 3, 3], True)
+    >>> dp.planners.unregister_planner("looped-trees-27")
+    """
+
+    budget: int = TREE_BUDGET
+    name = "looped-trees"
+
+    def describe(self, model, settings) -> str:
+        classes = shared_classes(model, 1)
+        h = search_horizon(model, classes, self.budget)
+        shared = "one per class of interchangeable agents" if len(classes) < model.n_agents else "one per agent"
+        return (f"every looped policy tree of horizon {h} ({shared}), evaluated exactly, the best then improved by "
+                "greedy sweeps")
+
+    def sizes_note(self, model, settings) -> str | None:
+        h = search_horizon(model, shared_classes(model, 1), self.budget)
+        return f"a looped tree of horizon {h} has that many nodes per agent, whatever the nodes asked"
+
+    def __call__(self, context) -> RunResult:
+        model = context.model
+        classes = shared_classes(model, 1)
+        horizon = search_horizon(model, classes, self.budget)
+        scale = reward_scale(model, context.discount)
+        per_class = []
+        for members in classes:
+            agent = model.agents[members[0]]
+            nodes = tree_nodes(horizon, agent.observation.size)
+            per_class.append([(members, choice) for choice in
+                              itertools.product(range(agent.action.size), repeat=nodes)])
+        best, history = None, []
+        for k, combo in enumerate(itertools.product(*per_class)):
+            if k % 64 == 0 and best is not None and context.late():
+                break
+            controllers = [None] * model.n_agents
+            for members, choice in combo:
+                agent = model.agents[members[0]]
+                shared = looped_tree(choice, agent.observation.size, agent.action.size)
+                for i in members:
+                    controllers[i] = shared
+            policy = JointPolicy(controllers)
+            value = context.evaluate(policy)
+            if best is None or value > best[1]:
+                best = (policy, value)
+                record = Record(len(history), scale.likelihood(value), value, context.clock.seconds(), 0, 0, "trees")
+                history.append(record)
+                context.report(record, policy)
+        policy, value = best
+        run = RunResult(policy=policy, value=value, likelihood=history[-1].likelihood, history=history,
+                        stopped=StopReason.FINISHED, seed=context.seed, restart=context.restart, planner=self.name)
+        if context.late():
+            return run
+        return improve_run(context, run)
