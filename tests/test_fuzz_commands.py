@@ -27,8 +27,6 @@ import json
 import os
 import shutil
 import stat
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -39,12 +37,12 @@ import pytest
 from hypothesis import HealthCheck, given, seed as fixed_seed, settings
 from hypothesis import strategies as st
 
+import fuzzing
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 
 #: The child's address-space limit and the memory limit its estimates use.
-ADDRESS_SPACE = 4 * 2**30
-MEMORY_LIMIT = "1G"
 #: Seconds one case may take (a FIFO without a writer is waited for FIFO_WAIT).
 CASE_SECONDS = 10.0
 FIFO_WAIT = 0.2
@@ -336,20 +334,10 @@ def run_all(cases: int, seed=None) -> dict:
 
 
 def run_child(cases: int, seed=None, timeout=600):
-    """:func:`run_all` in a child process under the address-space limit: ``(status, stats or None, stderr)``."""
-    import resource
-
-    def limit():
-        resource.setrlimit(resource.RLIMIT_AS, (ADDRESS_SPACE, ADDRESS_SPACE))
-
-    env = {**os.environ, "DECPOMDP_MEMORY_LIMIT": MEMORY_LIMIT, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
-           "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""), "MPLBACKEND": "Agg"}
-    code = (f"import json, sys; sys.path.insert(0, {str(HERE)!r}); import test_fuzz_commands as f; "
-            f"print(json.dumps(f.run_all({int(cases)}, {seed!r})))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout,
-                          preexec_fn=limit, env=env)
-    stats = json.loads(done.stdout.strip().splitlines()[-1]) if done.returncode == 0 else None
-    return done.returncode, stats, done.stderr
+    """:func:`run_all` in a child process under the address-space limit (:func:`fuzzing.run_child`)."""
+    pythonpath = str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")
+    return fuzzing.run_child("test_fuzz_commands", cases, seed, timeout,
+                             env={"PYTHONPATH": pythonpath, "MPLBACKEND": "Agg"})
 
 
 @pytest.mark.slow

@@ -30,8 +30,6 @@ import hashlib
 import io
 import json
 import math
-import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -43,7 +41,8 @@ import pytest
 from hypothesis import HealthCheck, given, seed as fixed_seed, settings
 from hypothesis import strategies as st
 
-from mutations import DPOMDP_POOL, text_mutants
+import fuzzing
+from fuzzing import ADDRESS_SPACE, DPOMDP_POOL, MEMORY_LIMIT, text_mutants
 
 HERE = Path(__file__).resolve().parent
 PROBLEMS = HERE.parent.parent / "shared" / "problems"
@@ -54,8 +53,6 @@ NDPOMDP_FILES = ["example4_3-1", "example5P_3-1", "example4_star_3-1"]
 SHARES = {"dpomdp": 0.45, "ndpomdp": 0.25, "policy": 0.3}
 
 #: The child's address-space limit and the memory limit its estimates use.
-ADDRESS_SPACE = 4 * 2**30
-MEMORY_LIMIT = "1G"
 
 #: Seconds one mutant may take.
 CASE_SECONDS = 5.0
@@ -251,20 +248,9 @@ def run_all(cases, seed=None):
     return stats
 
 
-def run_child(cases, seed=None, timeout=600):
-    """:func:`run_all` in a child process under the address-space limit; ``(status, stats or None, stderr)``."""
-    import resource
-
-    def limit():
-        resource.setrlimit(resource.RLIMIT_AS, (ADDRESS_SPACE, ADDRESS_SPACE))
-
-    env = {**os.environ, "DECPOMDP_MEMORY_LIMIT": MEMORY_LIMIT, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    code = (f"import json, sys; sys.path.insert(0, {str(HERE)!r}); import test_fuzz_readers as f; "
-            f"print(json.dumps(f.run_all({int(cases)}, {seed!r})))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout,
-                          preexec_fn=limit, env=env)
-    stats = json.loads(done.stdout.strip().splitlines()[-1]) if done.returncode == 0 else None
-    return done.returncode, stats, done.stderr
+def run_child(cases: int, seed=None, timeout=600):
+    """:func:`run_all` in a child process under the address-space limit (:func:`fuzzing.run_child`)."""
+    return fuzzing.run_child("test_fuzz_readers", cases, seed, timeout)
 
 
 @pytest.mark.slow

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from decpomdp.files import ResourceError
 from decpomdp.models import DecPOMDP, joint_tables
 from decpomdp.models.formats import DpomdpParseError, load_dpomdp
-from mutations import DPOMDP_POOL, LINE_OPS, text_mutants
+from fuzzing import DPOMDP_POOL, LINE_OPS, text_mutants
 
 SMALL_FILES = ["dectiger", "broadcastChannel", "recycling"]
 

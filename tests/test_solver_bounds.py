@@ -222,7 +222,25 @@ def test_a_model_too_large_for_the_flat_tables_still_solves_and_says_why(tmp_pat
     assert set(b["missing"]) == set(NAMES)
     assert all("the flat joint tables of firefighting" in reason for reason in b["missing"].values())
     i = next(k for k, line in enumerate(lines) if line.startswith("best value "))
-    assert lines[i + 1].startswith("upper bounds: none (mdp, qmdp, fib: not computed, the flat joint tables of ")
+    assert lines[i + 1].startswith("upper bounds: none (mdp, qmdp, fib: not computed, ")
+    assert "products per sweep of the flat joint tables of firefighting-10-11-3 exceed a solve's" in lines[i + 1]
+
+
+def test_bounds_past_a_solve_s_sweep_are_left_out_before_any_table_is_built(monkeypatch):
+    calls = []
+    monkeypatch.setattr(solve_module, "upper_bounds", lambda *a, **k: calls.append(a))
+    m = dp.models.get("firefighting:6")  # 2187 states, 64 joint actions: 306,110,016 products per sweep
+    bounds, _ = solve_module.solve_bounds(m, Settings())
+    assert calls == [] and bounds.values == {}
+    assert all(r.startswith("306,110,016 products per sweep") for r in bounds.missing.values())
+
+
+def test_bounds_past_the_memory_limit_are_missing_with_the_estimate(monkeypatch):
+    m = dp.models.get("meeting:3")  # built first: its flat tables are what the limit refuses
+    monkeypatch.setenv("DECPOMDP_MEMORY_LIMIT", "100K")
+    bounds, _ = solve_module.solve_bounds(m, Settings())
+    assert bounds.values == {} and set(bounds.missing) == set(NAMES)
+    assert all("memory limit" in r for r in bounds.missing.values()), bounds.missing
 
 
 def test_past_the_work_limit_the_bounds_are_missing_and_the_solve_goes_on(monkeypatch):

@@ -9,6 +9,8 @@ turn or as tasks of :mod:`decpomdp.solver.parallel`, whichever planner it is.
 
 from __future__ import annotations
 
+import math
+
 import warnings
 
 from ..controllers import random_policy
@@ -42,6 +44,10 @@ OVERRUN = 60.0
 #: :func:`~decpomdp.inference.upper_bounds`: an iteration stopped there still gives a certified
 #: bound, only looser).  A limit on work, not on seconds: a solve's bounds do not depend on the machine.
 BOUNDS_WORK = 10 ** 9
+#: A solve computes its bounds only where one sweep of value iteration (``|S|^2 |A|`` products, as
+#: many entries of the flat joint transition table) is at most this: at least ten sweeps then fit
+#: :data:`BOUNDS_WORK` and the tables stay small; beyond, ``upper_bounds`` computes them on request.
+BOUNDS_SWEEP = 10 ** 8
 
 #: The bounds a solve computes.
 BOUND_NAMES = ("mdp", "qmdp", "fib")
@@ -335,6 +341,10 @@ def solve_bounds(model, settings: Settings, clock: Clock | None = None, interrup
         return none("the solve was interrupted"), True  # it returns at once, with what it has
     if clock is not None and clock.late():
         return none(TIME_UP), False
+    sweep = model.n_states ** 2 * math.prod(a.action.size for a in model.agents)
+    if sweep > BOUNDS_SWEEP:
+        return none(f"{sweep:,} products per sweep of the flat joint tables of {model.name} exceed a solve's "
+                    f"{BOUNDS_SWEEP:,} (decpomdp.inference.upper_bounds computes them on request)"), False
     try:
         with watching(clock):  # the deadline cuts a long iteration (upper_bounds keeps what was done)
             return upper_bounds(model, gamma, BOUND_NAMES, max_work=BOUNDS_WORK), False

@@ -1,7 +1,21 @@
-"""Mutations of text files for the fuzz tests (hypothesis strategies), shared by the reader
-fuzz (``test_fuzz_readers.py``) and the .dpomdp mutation tests (``test_models_dpomdp_mutation.py``)."""
+"""What the fuzz tests share: mutations of text files (hypothesis strategies), for the reader fuzz
+(``test_fuzz_readers.py``) and the .dpomdp mutation tests (``test_models_dpomdp_mutation.py``),
+and a fuzz run in a child process under an address-space limit (the reader and command fuzz)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 from hypothesis import strategies as st
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+
+#: The child's address-space limit and the memory limit its estimates use.
+ADDRESS_SPACE = 4 * 2**30
+MEMORY_LIMIT = "1G"
 
 # Tokens that are meaningful somewhere in the grammar, or nearly so.
 DPOMDP_POOL = ["*", ":", "#", '"', '"*"', "uniform", "identity", "reset", "include", "exclude", "start", "T:", "O:",
@@ -57,3 +71,22 @@ def text_mutants(draw, lines, pool, ops=FILE_OPS):
         elif op == "byte order mark":
             lines[0] = "\ufeff" + lines[0]
     return "\n".join(lines)
+
+
+def run_child(module: str, cases: int, seed=None, timeout=600, env=None):
+    """``module.run_all(cases, seed)`` (a test module beside this file) in a child process under
+    :data:`ADDRESS_SPACE`, with ``DECPOMDP_MEMORY_LIMIT`` at :data:`MEMORY_LIMIT` and one BLAS
+    thread: ``(exit status, the stats it printed or None, its stderr)``."""
+    import resource
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (ADDRESS_SPACE, ADDRESS_SPACE))
+
+    env = {**os.environ, "DECPOMDP_MEMORY_LIMIT": MEMORY_LIMIT, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+           **(env or {})}
+    code = (f"import json, sys; sys.path.insert(0, {str(HERE)!r}); import {module} as f; "
+            f"print(json.dumps(f.run_all({int(cases)}, {seed!r})))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout,
+                          preexec_fn=limit, env=env)
+    stats = json.loads(done.stdout.strip().splitlines()[-1]) if done.returncode == 0 else None
+    return done.returncode, stats, done.stderr
