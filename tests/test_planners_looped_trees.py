@@ -10,7 +10,7 @@ import pytest
 import decpomdp as dp
 from decpomdp.inference import reference_value
 from decpomdp.planners import LoopedTreesPlanner, looped_tree, register_planner, unregister_planner
-from decpomdp.planners.looped_trees import TREE_BUDGET, search_horizon, tree_nodes
+from decpomdp.planners.looped_trees import TREE_BUDGET, TREE_WORK, search_horizon, tree_nodes
 
 LISTEN, OPEN_LEFT, OPEN_RIGHT = 0, 1, 2
 #: Breadth first: listen; listen, listen; then (left, left) open right, mixed listen, (right, right) open left.
@@ -38,6 +38,10 @@ def test_the_default_budget_searches_horizon_3_on_three_agent_dectiger_so_it_con
     assert search_horizon(m, [(0, 1, 2)]) == 3  # 3 ** 7 = 2187 trees within the budget
     assert 3 ** 7 <= TREE_BUDGET < 3 ** 15
     assert search_horizon(m, [(0,), (1,), (2,)]) == 1  # untied, horizon 2 is 27 ** 3 = 19683 candidates
+    # Five agents: horizon 3's 2187 trees would each solve over 2 x 7^5 entries, past the work limit.
+    five = dp.models.dectiger(5)
+    assert search_horizon(five, [tuple(range(5))]) == 2
+    assert 3 ** 7 * 2 * 7 ** 5 > TREE_WORK >= 3 ** 3 * 2 * 3 ** 5
 
 
 def test_the_search_finds_the_best_looped_tree_that_an_independent_enumeration_finds():

@@ -31,6 +31,9 @@ from .registry import builtin
 
 #: Candidates the exhaustive search evaluates at most (each an exact evaluation).
 TREE_BUDGET = 3000
+#: And the candidates' joint interfaces (states x joint nodes, what one evaluation solves over)
+#: summed over them, at most: ``dectiger:3``'s horizon 3 is 2,187 trees of 686 entries.
+TREE_WORK = 2_000_000
 
 
 def tree_nodes(horizon: int, observations: int) -> int:
@@ -63,22 +66,26 @@ def looped_tree(actions, observations: int, n_actions: int) -> FSC:
     return FSC.deterministic([int(a) for a in actions], successors, n_actions)
 
 
-def search_horizon(model, classes, budget: int = TREE_BUDGET) -> int:
+def search_horizon(model, classes, budget: int = TREE_BUDGET, work: int = TREE_WORK) -> int:
     """The largest horizon whose looped trees, one per class of ``classes``, number at most
-    ``budget`` (1: one-node policies, always searched).
+    ``budget`` and sum at most ``work`` interface entries over their evaluations (1: one-node
+    policies, always searched).
 
     Examples
     --------
     >>> import decpomdp as dp
-    >>> search_horizon(dp.models.dectiger(3), [(0, 1, 2)])
-    3
+    >>> search_horizon(dp.models.dectiger(3), [(0, 1, 2)]), search_horizon(dp.models.dectiger(5), [(0, 1, 2, 3, 4)])
+    (3, 2)
     """
     def count(h):
         return math.prod(model.agents[c[0]].action.size ** tree_nodes(h, model.agents[c[0]].observation.size)
                          for c in classes)
 
+    def entries(h):
+        return model.n_states * math.prod(tree_nodes(h, a.observation.size) for a in model.agents)
+
     horizon = 1
-    while count(horizon + 1) <= budget:
+    while count(horizon + 1) <= budget and count(horizon + 1) * entries(horizon + 1) <= work:
         horizon += 1
     return horizon
 
@@ -86,8 +93,9 @@ def search_horizon(model, classes, budget: int = TREE_BUDGET) -> int:
 @builtin("looped-trees")
 @dataclass(frozen=True)
 class LoopedTreesPlanner:
-    """Every looped policy tree of the largest horizon within ``budget`` candidates, one tree per
-    class of interchangeable agents, evaluated exactly; the best, improved by greedy sweeps.
+    """Every looped policy tree of the largest horizon within ``budget`` candidates (and
+    :data:`TREE_WORK`), one tree per class of interchangeable agents, evaluated exactly; the best,
+    improved by greedy sweeps.
 
     Examples
     --------
