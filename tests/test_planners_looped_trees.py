@@ -5,12 +5,13 @@ more": 19.0822 where EM ends at -16.67)."""
 
 import itertools
 
+import numpy as np
 import pytest
 
 import decpomdp as dp
 from decpomdp.inference import reference_value
 from decpomdp.planners import LoopedTreesPlanner, looped_tree, register_planner, unregister_planner
-from decpomdp.planners.looped_trees import TREE_BUDGET, TREE_WORK, search_horizon, tree_nodes
+from decpomdp.planners.looped_trees import TREE_BUDGET, TREE_WORK, LoopedTreeValues, search_horizon, tree_nodes
 
 LISTEN, OPEN_LEFT, OPEN_RIGHT = 0, 1, 2
 #: Breadth first: listen; listen, listen; then (left, left) open right, mixed listen, (right, right) open left.
@@ -25,6 +26,7 @@ def test_a_looped_tree_branches_breadth_first_and_its_leaves_return_to_the_root(
     assert c.nu.tolist() == [1.0] + [0.0] * 6
 
 
+@pytest.mark.slow
 def test_listening_twice_then_opening_is_worth_19_08_on_three_agent_dectiger():
     m = dp.models.dectiger(3)
     c = looped_tree(TWICE_THEN_OPEN, 2, 3)
@@ -58,3 +60,15 @@ def test_the_search_finds_the_best_looped_tree_that_an_independent_enumeration_f
     assert r.value >= best_tree.value - 1e-12  # the sweeps never lower it
     assert r.value == pytest.approx(reference_value(m, r.policy), abs=1e-9)
     assert r.policy.ties == [(0, 1)]
+
+
+@pytest.mark.parametrize("spec,horizon", [("dectiger:3", 3), ("dectiger", 3), ("broadcast", 2), ("meeting", 2),
+                                          ("firefighting:3", 2)])
+def test_the_fast_pass_equals_evaluate_of_the_looped_controllers(spec, horizon):
+    m = dp.models.get(spec)
+    values = LoopedTreeValues(m, horizon)
+    rng = np.random.default_rng(7)
+    for _ in range(6):
+        trees = [rng.integers(0, a.action.size, tree_nodes(horizon, a.observation.size)) for a in m.agents]
+        policy = dp.JointPolicy([looped_tree(t, a.observation.size, a.action.size) for t, a in zip(trees, m.agents)])
+        assert values(trees) == pytest.approx(dp.evaluate(m, policy), abs=1e-9)

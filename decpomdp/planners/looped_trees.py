@@ -8,7 +8,10 @@ the agents are interchangeable (:func:`decpomdp.models.interchangeable_agents`)
 one tree serves a whole class, so the candidates number ``A^nodes`` per class
 instead of per agent, and every one of them is evaluated exactly: the largest
 horizon whose candidates fit :attr:`LoopedTreesPlanner.budget` is searched
-exhaustively, the best kept and then improved by greedy sweeps.
+exhaustively, the best kept and then improved by greedy sweeps.  The search
+ranks the candidates by one exact pass through the trees on the flat joint
+tables (:class:`LoopedTreeValues`); each new best is evaluated by the plan,
+whose value is the one reported.
 
 This finds what EM's local search misses where the good policies gather
 information for a few steps and then act on it together: on Dec-Tiger with
@@ -22,8 +25,13 @@ import itertools
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..controllers import FSC, JointPolicy
+from ..files import ResourceError
 from ..inference import reward_scale
+from ..inference.scale import discount_of
+from ..models import joint_tables
 from ..runs import Record, RunResult, StopReason
 from .em_starts import shared_classes
 from .improve import improve_run
@@ -90,6 +98,68 @@ def search_horizon(model, classes, budget: int = TREE_BUDGET, work: int = TREE_W
     return horizon
 
 
+class LoopedTreeValues:
+    """Exact values of looped policy trees of one horizon on a model's flat joint tables, by one
+    pass through the trees from each state at once: the discounted reward of a pass ``r(s)`` and
+    where the state is when the leaves loop back to the roots, ``P(s, s')``, then ``V = (I -
+    gamma^H P)^-1 r`` and the value ``b0 . V``.  The fast path of the search; its reference is
+    :func:`decpomdp.evaluate` of :func:`looped_tree` controllers (``tests/test_planners_looped_trees.py``).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m = dp.models.dectiger(3)
+    >>> values = LoopedTreeValues(m, 3)
+    >>> round(values([[0, 0, 0, 2, 0, 0, 1]] * 3), 4)  # listen twice, then open
+    19.0822
+    """
+
+    def __init__(self, model, horizon: int, discount=None):
+        self.b0, self.T, self.O, self.R = joint_tables(model)
+        self.gamma = discount_of(model, discount)
+        self.horizon = horizon
+        obs = [a.observation.size for a in model.agents]
+        acts = [a.action.size for a in model.agents]
+        self.action_strides = [math.prod(acts[i + 1:]) for i in range(len(acts))]
+        # Per depth d: each agent's local node (its observation history, mixed radix) of every joint
+        # node, agent 0 most significant; and each (joint node, joint observation)'s child.
+        self.local, self.child = [], []
+        for d in range(horizon):
+            sizes = [o ** d for o in obs]
+            local = np.array(list(itertools.product(*(range(n) for n in sizes))), dtype=np.int64).reshape(-1, len(obs))
+            self.local.append(local)
+            joint_obs = np.array(list(itertools.product(*(range(o) for o in obs))), dtype=np.int64).reshape(-1, len(obs))
+            nxt = local[:, None, :] * np.array(obs) + joint_obs[None, :, :]  # (J, JO, agents)
+            nxt_sizes = [o ** (d + 1) for o in obs]
+            strides = np.array([math.prod(nxt_sizes[i + 1:]) for i in range(len(obs))])
+            self.child.append((nxt * strides).sum(axis=2))
+        self.depth_offsets = [[sum(o ** e for e in range(d)) for o in obs] for d in range(horizon)]
+
+    def __call__(self, trees) -> float:
+        """The value of the joint policy in which agent ``i`` follows the looped tree whose nodes,
+        breadth first, do ``trees[i]``."""
+        S = self.T.shape[0]
+        mass = np.eye(S)[None]  # (joint nodes, start state, state)
+        reward = np.zeros(S)
+        loop = np.zeros((S, S))
+        for d in range(self.horizon):
+            local = self.local[d]
+            ja = np.zeros(len(local), dtype=np.int64)
+            for i, tree in enumerate(trees):
+                ja += np.asarray(tree)[self.depth_offsets[d][i] + local[:, i]] * self.action_strides[i]
+            reward += self.gamma ** d * np.einsum("jxs,sj->x", mass, self.R[:, ja])
+            after = np.einsum("jxs,sjt->jxt", mass, self.T[:, ja, :])  # (J, S0, S')
+            split = after[:, :, :, None] * self.O[ja][:, None, :, :]  # (J, S0, S', JO)
+            if d == self.horizon - 1:
+                loop = split.sum(axis=(0, 3))
+            else:
+                nxt = np.zeros((self.child[d].size, S, S))
+                nxt[self.child[d].ravel()] = split.transpose(0, 3, 1, 2).reshape(-1, S, S)
+                mass = nxt
+        V = np.linalg.solve(np.eye(S) - self.gamma ** self.horizon * loop, reward)
+        return float(self.b0 @ V)
+
+
 @builtin("looped-trees")
 @dataclass(frozen=True)
 class LoopedTreesPlanner:
@@ -136,10 +206,21 @@ class LoopedTreesPlanner:
             nodes = tree_nodes(horizon, agent.observation.size)
             per_class.append([(members, choice) for choice in
                               itertools.product(range(agent.action.size), repeat=nodes)])
+        try:  # the fast path where the flat joint tables fit; the plan's evaluation otherwise
+            fast = LoopedTreeValues(model, horizon, context.discount)
+        except (ResourceError, MemoryError):
+            fast = None
         best, history = None, []
         for k, combo in enumerate(itertools.product(*per_class)):
             if k % 64 == 0 and best is not None and context.late():
                 break
+            trees = [None] * model.n_agents
+            for members, choice in combo:
+                for i in members:
+                    trees[i] = choice
+            ranked = fast(trees) if fast is not None else None
+            if best is not None and ranked is not None and ranked <= best[2] + 1e-9 * max(1.0, abs(best[2])):
+                continue  # not better by the exact pass: no controller built
             controllers = [None] * model.n_agents
             for members, choice in combo:
                 agent = model.agents[members[0]]
@@ -147,13 +228,13 @@ class LoopedTreesPlanner:
                 for i in members:
                     controllers[i] = shared
             policy = JointPolicy(controllers)
-            value = context.evaluate(policy)
+            value = context.evaluate(policy)  # the value reported: the plan's, as decpomdp evaluate's
             if best is None or value > best[1]:
-                best = (policy, value)
+                best = (policy, value, value if ranked is None else ranked)
                 record = Record(len(history), scale.likelihood(value), value, context.clock.seconds(), 0, 0, "trees")
                 history.append(record)
                 context.report(record, policy)
-        policy, value = best
+        policy, value, _ = best
         run = RunResult(policy=policy, value=value, likelihood=history[-1].likelihood, history=history,
                         stopped=StopReason.FINISHED, seed=context.seed, restart=context.restart, planner=self.name)
         if context.late():
