@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 import decpomdp as dp
+from decpomdp.files import ResourceError
 from decpomdp.inference import reference_value
 from decpomdp.planners import LoopedTreesPlanner, looped_tree, register_planner, unregister_planner
+from decpomdp.planners import looped_trees
 from decpomdp.planners.looped_trees import TREE_BUDGET, TREE_WORK, LoopedTreeValues, search_horizon, tree_nodes
 
 LISTEN, OPEN_LEFT, OPEN_RIGHT = 0, 1, 2
@@ -72,3 +74,19 @@ def test_the_fast_pass_equals_evaluate_of_the_looped_controllers(spec, horizon):
         trees = [rng.integers(0, a.action.size, tree_nodes(horizon, a.observation.size)) for a in m.agents]
         policy = dp.JointPolicy([looped_tree(t, a.observation.size, a.action.size) for t, a in zip(trees, m.agents)])
         assert values(trees) == pytest.approx(dp.evaluate(m, policy), abs=1e-9)
+
+
+def test_past_the_memory_limit_the_search_evaluates_each_tree_by_the_plan_to_the_same_result(monkeypatch):
+    m = dp.models.dectiger().with_discount(0.8)
+    register_planner("looped-trees-test-2", LoopedTreesPlanner(budget=27))
+    try:
+        fast = dp.solve(m, algorithm="looped-trees-test-2", restarts=1, bounds=False, max_iter=0)
+        monkeypatch.setattr(looped_trees, "check_memory", lambda *a, **k: (_ for _ in ()).throw(
+            ResourceError("refused for the test")))
+        with pytest.raises(ResourceError):
+            LoopedTreeValues(m, 2)
+        slow = dp.solve(m, algorithm="looped-trees-test-2", restarts=1, bounds=False, max_iter=0)
+    finally:
+        unregister_planner("looped-trees-test-2")
+    assert slow.value == fast.value
+    assert [h.value for h in slow.history][-1] == [h.value for h in fast.history][-1]

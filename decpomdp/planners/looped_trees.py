@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..controllers import FSC, JointPolicy
-from ..files import ResourceError
+from ..files import ResourceError, check_memory
 from ..inference import reward_scale
 from ..inference.scale import discount_of
 from ..models import joint_tables
@@ -115,10 +115,14 @@ class LoopedTreeValues:
     """
 
     def __init__(self, model, horizon: int, discount=None):
+        obs = [a.observation.size for a in model.agents]
+        S, JO = model.n_states, math.prod(obs)
+        # The pass's largest arrays: a mass per (joint node, start state, state), split by joint observation.
+        check_memory(2 * 8 * S * S * JO * math.prod(o ** (horizon - 1) for o in obs),
+                     f"the looped trees' pass on {model.name}", "the search evaluates each tree by the plan instead")
         self.b0, self.T, self.O, self.R = joint_tables(model)
         self.gamma = discount_of(model, discount)
         self.horizon = horizon
-        obs = [a.observation.size for a in model.agents]
         acts = [a.action.size for a in model.agents]
         self.action_strides = [math.prod(acts[i + 1:]) for i in range(len(acts))]
         # Per depth d: each agent's local node (its observation history, mixed radix) of every joint
