@@ -8,6 +8,7 @@ console script's own first line, which imports this module of one ``import sys``
 moment left where Python itself reports a Ctrl-C.)
 """
 
+import signal
 import sys
 
 #: Exit status of a command stopped by Ctrl-C (as :data:`decpomdp.cli.EXIT_INTERRUPTED`).
@@ -23,11 +24,27 @@ def main(argv=None) -> int:
     broadcast ...
     True
     """
+    interrupted = []
+
+    def on_sigint(signum, frame):
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    # A Ctrl-C inside an extension module's import (numpy's) can surface as that module's
+    # ImportError instead of a KeyboardInterrupt: the flag tells the two apart.
+    previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         from decpomdp.cli import main as command_line
     except KeyboardInterrupt:
         sys.stderr.write("decpomdp: interrupted\n")
         return EXIT_INTERRUPTED
+    except ImportError:
+        if not interrupted:
+            raise
+        sys.stderr.write("decpomdp: interrupted\n")
+        return EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGINT, previous)
     return command_line(argv)
 
 

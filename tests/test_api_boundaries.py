@@ -2,10 +2,8 @@
 names the function, the argument or the file and what is wrong, never numpy's or Python's own."""
 
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -120,24 +118,24 @@ def test_evaluate_takes_the_policy_files_discount_where_the_models_is_one(tmp_pa
 
 # -- Ctrl-C while the package is still being imported --------------------------------------------------
 @pytest.mark.slow
-@pytest.mark.parametrize("delay", [0.0, 0.05, 0.15])
+@pytest.mark.parametrize("delay", [0.005, 0.05, 0.15])
 def test_ctrl_c_during_the_imports_ends_quietly(delay):
     """The console script's code (``from decpomdp_launch import main; sys.exit(main())``), stopped
-    by Ctrl-C ``delay`` seconds after the launcher (which imports nothing) was imported: while
-    the package imports, or later."""
+    by a SIGINT the process sends itself after ``delay`` seconds of its own CPU time from just
+    before ``main``: while the package imports (numpy's extension modules among them, where the
+    interrupt may surface as an ImportError), or later.  CPU time, not wall time, so that a loaded machine cannot move the interrupt ahead
+    of ``main`` (before it, Python's own traceback is all there can be)."""
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    script = ("import re, sys\nfrom decpomdp_launch import main\nsys.stderr.write('started\\n'); sys.stderr.flush()\n"
+    script = ("import os, signal, sys\nfrom decpomdp_launch import main\n"
+              "signal.signal(signal.SIGVTALRM, lambda *a: os.kill(os.getpid(), signal.SIGINT))\n"
+              f"signal.setitimer(signal.ITIMER_VIRTUAL, {delay!r})\n"
               "sys.exit(main())")
-    proc = subprocess.Popen([sys.executable, "-c", script, "info", "dectiger"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
-    assert proc.stderr.readline() == "started\n"
-    time.sleep(delay)
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
-    assert "Traceback" not in err, err
-    assert proc.returncode in (0, 130), (proc.returncode, err)  # finished already, or stopped quietly
-    if proc.returncode == 130:
-        assert err.strip().endswith("interrupted") and len(err.strip().splitlines()) == 1, err
+    done = subprocess.run([sys.executable, "-c", script, "info", "dectiger"], capture_output=True, text=True,
+                          env=env, timeout=60)
+    assert "Traceback" not in done.stderr, done.stderr
+    assert done.returncode in (0, 130), (done.returncode, done.stderr)  # finished already, or stopped quietly
+    if done.returncode == 130:
+        assert done.stderr.strip().endswith("interrupted") and len(done.stderr.strip().splitlines()) == 1, done.stderr
 
 
 # -- picture sizes (found by the command-line fuzz) ---------------------------------------------------
