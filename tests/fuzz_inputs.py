@@ -2,7 +2,7 @@
 
 ``--kind readers`` (issue 14): mutated ``.dpomdp``, ``.ndpomdp`` and policy files are read by
 the library and the command line (``tests/test_fuzz_readers.py`` has the mutations and the
-checks; the suite runs 1,000 of them); it needs the benchmark files in ``../shared/problems``.
+checks; the suite runs 600 of them); it needs the benchmark files in ``../shared/problems``.
 
 ``--kind commands``: whole command lines with built-in specs of hostile sizes, hostile option
 values, output paths that are empty, directories, FIFOs, stand-in devices, links or the input,

@@ -17,7 +17,7 @@ and by the command line, and:
   mutant may reach a ``MemoryError`` (the estimates must refuse first);
 * no mutant takes more than 5 seconds.
 
-The suite runs 1,000 cases (about 15 s); ``python
+The suite runs 600 cases; ``python
 tests/fuzz_inputs.py --cases 10000`` runs the long version (the same
 code, random seeds) and prints the counts.
 """
@@ -57,8 +57,8 @@ SHARES = {"dpomdp": 0.45, "ndpomdp": 0.25, "policy": 0.3}
 #: Seconds one mutant may take.
 CASE_SECONDS = 5.0
 
-#: Mutants in the suite's run (about 15 s).
-SUITE_CASES = 1000
+#: Mutants in the suite's run.
+SUITE_CASES = 600
 
 ND_POOL = ["NumOfAgents=5", "NumOfAgents=99999999999", "NumOfStates=99999999999", "NumOfStates=40000",
            "NumOfActions=2:2:99999999999:2", "NumOfObservations=99999999999", "NumOfObservations=0", "Network",

@@ -40,8 +40,10 @@ def test_a_resumed_solve_keeps_its_time_limit(tmp_path):
     t0 = time.perf_counter()
     r = dp.solver.resume(m, ck)  # no time limit given: the checkpoint's
     seconds = time.perf_counter() - t0
-    assert len(r.runs) < 40 and seconds < 5
-    assert r.runs[-1].stopped == dp.runs.StopReason.TIME_LIMIT
+    assert len(r.runs) < 40 and seconds < 5  # without the limit: 40 restarts of 200 iterations
+    # The deadline falls inside a run (stopped there) or between two (no other one begun).
+    assert r.runs[-1].stopped in (dp.runs.StopReason.TIME_LIMIT, dp.runs.StopReason.MAX_ITER)
+    assert all(run.stopped == dp.runs.StopReason.MAX_ITER for run in r.runs[:-1])
     # Its own checkpoint keeps the limit for the next resume.
     assert json.loads(ck.read_text())["time_limit"] == 8
 

@@ -7,10 +7,10 @@ controller of ``sum_{d < H} O^d`` nodes that repeats the tree for ever.  Where
 the agents are interchangeable (:func:`decpomdp.models.interchangeable_agents`)
 one tree serves a whole class, so the candidates number ``A^nodes`` per class
 instead of per agent, and every one of them is evaluated exactly: the largest
-horizon whose candidates fit :attr:`LoopedTreesPlanner.budget` is searched
+horizon whose candidates fit ``LoopedTreesPlanner.budget`` is searched
 exhaustively, the best kept and then improved by greedy sweeps.  The search
 ranks the candidates by one exact pass through the trees on the flat joint
-tables (:class:`LoopedTreeValues`); each new best is evaluated by the plan,
+tables (``LoopedTreeValues``); each new best is evaluated by the plan,
 whose value is the one reported.
 
 This finds what EM's local search misses where the good policies gather
@@ -168,7 +168,7 @@ class LoopedTreeValues:
 @dataclass(frozen=True)
 class LoopedTreesPlanner:
     """Every looped policy tree of the largest horizon within ``budget`` candidates (and
-    :data:`TREE_WORK`), one tree per class of interchangeable agents, evaluated exactly; the best,
+    ``TREE_WORK``), one tree per class of interchangeable agents, evaluated exactly; the best,
     improved by greedy sweeps.
 
     Examples

@@ -13,9 +13,10 @@ from .restarts import restart_seed, restart_seeds, run_restart, start_policy
 from .results import SolveResult
 from .schedules import SCHEDULES, RestartStart, algorithm_names, describe_restart, schedule_for
 from .settings import RESUME_FREE, TIME_LIMIT_RESTARTS, Execution, Settings, SettingsError
-from .solve import BOUNDS_WORK, resume, solve
+from .solve import BOUNDS_SWEEP, BOUNDS_WORK, resume, solve
 
 __all__ = [
+    "BOUNDS_SWEEP",
     "BOUNDS_WORK",
     "Checkpoint",
     "CheckpointError",

@@ -40,10 +40,10 @@ LONG_E_STEP = 600.0
 #: the time limit by more than this many seconds is refused; by less, it is warned of.
 OVERRUN = 60.0
 
-#: Products each iteration of a solve's upper bounds may take, about a second (``max_work`` of
+#: Products each iteration of a solve's upper bounds may take, a fraction of a second (``max_work`` of
 #: :func:`~decpomdp.inference.upper_bounds`: an iteration stopped there still gives a certified
 #: bound, only looser).  A limit on work, not on seconds: a solve's bounds do not depend on the machine.
-BOUNDS_WORK = 10 ** 9
+BOUNDS_WORK = 2 * 10 ** 8
 #: A solve computes its bounds only where one sweep of value iteration (``|S|^2 |A|`` products, as
 #: many entries of the flat joint transition table) is at most this: at least ten sweeps then fit
 #: :data:`BOUNDS_WORK` and the tables stay small; beyond, ``upper_bounds`` computes them on request.
@@ -214,7 +214,7 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     clock = Clock.started(None if limit is None else max(limit - elapsed, 0.0), elapsed)
     check_solve(model, settings, None if limit is None else max(limit - elapsed, 0.0))
     # The bounds do not depend on the policy: a time-limited solve computes them first (within
-    # BOUNDS_WORK, about a second), since its restarts run until the deadline.
+    # BOUNDS_WORK, a fraction of a second), since its restarts run until the deadline.
     bounds = solve_bounds(model, settings, clock) if limit is not None else None
     if bounds is not None and bounds[1]:
         raise KeyboardInterrupt("interrupted before any policy was evaluated")
@@ -365,7 +365,7 @@ def _result(model, settings, runs: dict, interrupted: bool, clock: Clock, bounds
     is left out, and ``estimate_note`` says why)."""
     ordered = [runs[k] for k in sorted(runs)]
     best = max(ordered, key=lambda r: r.value)
-    # First the bounds: within BOUNDS_WORK they take about a second at most, the estimate may take long.
+    # First the bounds: within BOUNDS_WORK they take a fraction of a second, the estimate may take long.
     if bounds is None:
         bounds, interrupted = solve_bounds(model, settings, clock, interrupted)
     else:
