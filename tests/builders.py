@@ -72,3 +72,16 @@ REPO = Path(__file__).resolve().parent.parent
 def env_with_repo() -> dict:
     """This process's environment with the repository first on ``PYTHONPATH`` (for child processes)."""
     return dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
+class CtrlC:
+    """A callback that raises KeyboardInterrupt at (restart, iteration), like Ctrl-C there."""
+
+    def __init__(self, restart, iteration):
+        self.at = (restart, iteration)
+        self.seen = []
+
+    def __call__(self, k, record, policy):
+        self.seen.append((k, record.iteration, record.value))
+        if (k, record.iteration) == self.at:
+            raise KeyboardInterrupt

@@ -11,7 +11,7 @@ from decpomdp.solver import Settings, load_checkpoint, resume, solve
 from decpomdp.em import m_step, run_em
 from decpomdp.em.accelerate import project, squarem
 from decpomdp.inference import EStep, plan, reward_scale
-from builders import random_flat_model as random_model, factored_node_controller
+from builders import CtrlC, factored_node_controller, random_flat_model as random_model
 
 
 def tables(policy):
@@ -109,12 +109,8 @@ def test_an_accelerated_solve_resumes_from_its_checkpoint_bit_for_bit(tmp_path):
     fields = dict(nodes=3, restarts=2, seed=4, max_iter=300, tol=-1.0, accelerate="squarem")
     full = solve(m, **fields)
 
-    def ctrl_c(k, record, policy):
-        if (k, record.iteration) == (1, 40):
-            raise KeyboardInterrupt
-
     path = tmp_path / "ck.json"
-    cut = solve(m, **fields, callback=ctrl_c, checkpoint=path, checkpoint_every=7)
+    cut = solve(m, **fields, callback=CtrlC(1, 40), checkpoint=path, checkpoint_every=7)
     assert cut.interrupted
     saved = load_checkpoint(path)
     assert saved.settings.accelerate == "squarem" and saved.partial[1].accel_state is not None

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import decpomdp as dp
+from builders import CtrlC
 from decpomdp import cli
 from decpomdp.planners import Context, PlannerError, run_planner
 from decpomdp.runs import StopReason
@@ -117,11 +118,7 @@ def test_a_registered_planner_checkpoints_and_resumes_to_the_uninterrupted_resul
     full = dp.solve(MODEL, **fields)
     path = tmp_path / "ck.json"
 
-    def ctrl_c(k, record, policy):
-        if (k, record.iteration) == (1, 5):
-            raise KeyboardInterrupt
-
-    cut = dp.solve(MODEL, **fields, checkpoint=path, callback=ctrl_c)
+    cut = dp.solve(MODEL, **fields, checkpoint=path, callback=CtrlC(1, 5))
     assert cut.interrupted and [r.restart for r in cut.runs] == [0, 1]
     assert cut.runs[1].stopped == StopReason.INTERRUPTED and len(cut.runs[1].history) == 6
     assert cut.runs[1].value == pytest.approx(dp.evaluate(MODEL, cut.runs[1].policy), abs=1e-12)

@@ -7,6 +7,7 @@ import time
 import pytest
 
 import decpomdp as dp
+from builders import CtrlC
 from decpomdp import cli
 from decpomdp.solver import CheckpointError, load_checkpoint
 
@@ -19,10 +20,7 @@ def run(capsys, *args):
 
 def interrupted_checkpoint(path, model, at=(1, 2), **fields):
     """A solve cut at restart ``at[0]``, record ``at[1]``, checkpointed to ``path``."""
-    def cut(k, record, policy):
-        if (k, record.iteration) == at:
-            raise KeyboardInterrupt
-    r = dp.solve(model, checkpoint=path, callback=cut, **fields)
+    r = dp.solve(model, checkpoint=path, callback=CtrlC(*at), **fields)
     assert r.interrupted
     return r
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import decpomdp as dp
+from builders import CtrlC
 from decpomdp.inference import reference_value
 from decpomdp.em import run_em
 from decpomdp.solver import CheckpointError, Checkpointer, load_checkpoint, resume, solve, start_policy
@@ -32,19 +33,6 @@ def assert_same_policy(p, q):
 @pytest.fixture(scope="module")
 def reference():
     return solve(MODEL, **SMALL)
-
-
-class CtrlC:
-    """A callback that raises KeyboardInterrupt at (restart, iteration), like Ctrl-C there."""
-
-    def __init__(self, restart, iteration):
-        self.at = (restart, iteration)
-        self.seen = []
-
-    def __call__(self, k, record, policy):
-        self.seen.append((k, record.iteration, record.value))
-        if (k, record.iteration) == self.at:
-            raise KeyboardInterrupt
 
 
 # -- runs ---------------------------------------------------------------------------

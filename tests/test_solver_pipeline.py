@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import decpomdp as dp
-from builders import random_flat_model as random_model
+from builders import CtrlC, random_flat_model as random_model
 from decpomdp import cli
 from decpomdp.controllers import FSC, Mealy
 from decpomdp.draw import draw_policy, policy_dot
@@ -197,11 +197,7 @@ def test_the_pipeline_resumes_and_runs_on_workers_to_the_sequential_result(tmp_p
     reference = dp.solve(m, **fields)
     path = tmp_path / "ck.json"
 
-    def ctrl_c(k, record, policy):
-        if (k, record.iteration) == (1, 3):
-            raise KeyboardInterrupt
-
-    first = dp.solve(m, **fields, callback=ctrl_c, checkpoint=path)
+    first = dp.solve(m, **fields, callback=CtrlC(1, 3), checkpoint=path)
     assert first.interrupted
     again = dp.solver.resume(m, path)
     assert [r.value for r in again.runs] == [r.value for r in reference.runs]
