@@ -37,7 +37,7 @@ def _swap(model, i: int, j: int) -> dict:
 def _same(f, g, mapping) -> bool:
     """Whether factor ``f`` renamed by ``mapping`` is factor ``g`` (the same scope, children and table)."""
     inds = tuple(mapping.get(x, x) for x in f.inds)
-    if set(inds) != set(g.inds) or len(inds) != len(g.inds):
+    if set(inds) != set(g.inds):  # (index names within a factor are distinct)
         return False
     children = None if f.children is None else {mapping.get(c, c) for c in f.children}
     if children != (None if g.children is None else set(g.children)):

@@ -145,7 +145,6 @@ class LoopedTreeValues:
         S = self.T.shape[0]
         mass = np.eye(S)[None]  # (joint nodes, start state, state)
         reward = np.zeros(S)
-        loop = np.zeros((S, S))
         for d in range(self.horizon):
             local = self.local[d]
             ja = np.zeros(len(local), dtype=np.int64)
@@ -153,13 +152,12 @@ class LoopedTreeValues:
                 ja += np.asarray(tree)[self.depth_offsets[d][i] + local[:, i]] * self.action_strides[i]
             reward += self.gamma ** d * np.einsum("jxs,sj->x", mass, self.R[:, ja])
             after = np.einsum("jxs,sjt->jxt", mass, self.T[:, ja, :])  # (J, S0, S')
-            split = after[:, :, :, None] * self.O[ja][:, None, :, :]  # (J, S0, S', JO)
             if d == self.horizon - 1:
-                loop = split.sum(axis=(0, 3))
-            else:
-                nxt = np.zeros((self.child[d].size, S, S))
-                nxt[self.child[d].ravel()] = split.transpose(0, 3, 1, 2).reshape(-1, S, S)
-                mass = nxt
+                break  # every leaf loops to the roots, whatever is observed
+            split = after[:, :, :, None] * self.O[ja][:, None, :, :]  # (J, S0, S', JO)
+            mass = np.zeros((self.child[d].size, S, S))
+            mass[self.child[d].ravel()] = split.transpose(0, 3, 1, 2).reshape(-1, S, S)
+        loop = after.sum(axis=0)
         V = np.linalg.solve(np.eye(S) - self.gamma ** self.horizon * loop, reward)
         return float(self.b0 @ V)
 
