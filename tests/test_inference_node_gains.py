@@ -78,3 +78,52 @@ def test_node_gains_sum_to_the_expected_counts_on_every_exact_engine(spec, nodes
             for name in ("reward", "future", "start"):
                 np.testing.assert_allclose(getattr(g, name), getattr(whole[i], name), rtol=1e-8, atol=1e-12,
                                            err_msg=f"{method} {name}")
+
+
+def factored_gradients(gains, controller):
+    """``dL/dpi`` (Q, A) and ``dL/dlam`` (Q, O, Q) behind a set of gains."""
+    by_pi = gains.reward + np.einsum("qon,qaon->qa", controller.lam, gains.future)
+    by_lam = np.einsum("qa,qaon->qon", controller.pi, gains.future)
+    return by_pi, by_lam
+
+
+def test_factored_gains_are_the_exact_gradients_with_one_joint_cluster():
+    """With one cluster the factored likelihood is exact: its gradients by pi and by lam are the
+    dense engine's (up to a constant per parent, as for any normalised table)."""
+    m = dp.models.firefighting(2)
+    p = dp.random_policy(m, 2, seed=0)
+    scale = reward_scale(m)
+    for agent, c in enumerate(p.controllers):
+        joint = dp.plan(m, p, "factored", clusters="joint").engine.node_gains(p, scale, agent)
+        dense = dp.plan(m, p, "dense").engine.node_gains(p, scale, agent)
+        for got, want in zip(factored_gradients(joint, c), factored_gradients(dense, c)):
+            np.testing.assert_allclose(got - got[..., :1], want - want[..., :1], atol=1e-10)
+            assert np.ptp(want) > 1e-3
+        np.testing.assert_allclose(joint.start - joint.start[0], dense.start - dense.start[0], atol=1e-10)
+
+
+def test_factored_gains_are_the_approximate_value_s_slopes_and_sum_to_its_counts():
+    """On the default clusters (an approximation) the gains are the derivatives of the factored
+    engine's own likelihood: moving probability from one action to another changes it by their
+    difference, and ``pi * dL/dpi`` is its E-step's counts."""
+    m = dp.models.firefighting(3)
+    p = dp.random_policy(m, 2, seed=2)
+    scale = reward_scale(m)
+    engine = dp.plan(m, p, "factored").engine
+    assert not engine.exact and len(engine.clusters) > 1
+    agent, q, a, b, eps = 1, 1, 0, 1, 1e-5
+    gains = engine.node_gains(p, scale, agent)
+    c = p.controllers[agent]
+    sums_to_counts(gains, c, engine.e_step(p, scale).counts[agent])
+    by_pi, _ = factored_gradients(gains, c)
+
+    def likelihood(shift):
+        pi = np.array(c.pi)
+        pi[q, a] -= shift
+        pi[q, b] += shift
+        moved = dp.FSC(c.nu, pi, c.lam)
+        return scale.likelihood(engine.value(p.replace({id(c): moved}), scale))
+
+    slope = (likelihood(eps) - likelihood(-eps)) / (2 * eps)
+    assert abs(slope - (by_pi[q, b] - by_pi[q, a])) < 1e-6 * max(1.0, abs(slope))
+    assert abs(by_pi[q, b] - by_pi[q, a]) > 1e-4

@@ -456,6 +456,14 @@ class FactoredNetwork:
     def counts(self, tables, span: float, gamma: float):
         """``(likelihood, prior_counts, step_counts)``: the forward likelihood and
         ``theta * dL/dtheta`` for every policy table (see the module notes)."""
+        likelihood, prior_grads, step_grads = self.gradients(tables, span, gamma)
+        prior_counts = [np.maximum(t * g, 0.0) for t, g in zip(tables["prior"], prior_grads)]
+        step_counts = [np.maximum(t * g, 0.0) for t, g in zip(tables["step"], step_grads)]
+        return likelihood, prior_counts, step_counts
+
+    def gradients(self, tables, span: float, gamma: float):
+        """``(likelihood, prior_grads, step_grads)``: the forward likelihood and ``dL/dtheta`` for
+        every policy table, at every entry (zero ones too: what a choice not taken would be worth)."""
         rpi = self.rewards_pi(tables, span)
         mus, expected, stationary = self.trajectory(tables, rpi, gamma)
         T = len(mus) - 1
@@ -508,13 +516,13 @@ class FactoredNetwork:
                 _, gs = part(tables, (), q, r_hat)
                 for (_, j), gr in zip(part.policy, gs):
                     grads[j] += gr
-        step_counts = []
-        for j, (theta, gr) in enumerate(zip(step_tables, grads)):
+        step_grads = []
+        for j, gr in enumerate(grads):
             _, parents = self.step_parents[j]
             occ = occupancy[j]
             if not np.isscalar(occ):
                 occ = align(occ, parents, self.step_slots[j].inds)
-            step_counts.append(np.maximum(theta * (gr + occ), 0.0))
+            step_grads.append(gr + occ)
         # The start: nu's counts from the first adjoints and the whole likelihood as mass.
         pgrads = [np.zeros_like(t) for t in prior_tables]
         for part, l0 in zip(self.initial_grad, lam):
@@ -522,10 +530,10 @@ class FactoredNetwork:
                 _, gs = part(tables, (), l0)
                 for (_, j), gr in zip(part.policy, gs):
                     pgrads[j] += gr
-        prior_counts = []
-        for j, (theta, gr) in enumerate(zip(prior_tables, pgrads)):
+        prior_grads = []
+        for j, gr in enumerate(pgrads):
             part, parents = self.prior_parents[j]
             occ = likelihood if part is None else likelihood * align(part(tables, ()), parents,
                                                                      self.prior_slots[j].inds)
-            prior_counts.append(np.maximum(theta * (gr + occ), 0.0))
-        return likelihood, prior_counts, step_counts
+            prior_grads.append(gr + occ)
+        return likelihood, prior_grads, step_grads

@@ -20,7 +20,8 @@ for one node (Pajarinen & Peltonen's update for periodic controllers), which
 start node's worth, ``S(q)``, is the derivative by ``nu``.
 
 :class:`NetworkGains` computes them on the general network; the sparse
-engine has its own (:meth:`~decpomdp.inference.engines.sparse.SparseEngine.node_gains`).
+engine has its own (:meth:`~decpomdp.inference.engines.sparse.SparseEngine.node_gains`), and the
+factored engine builds them from its approximate likelihood's gradients (:func:`gradient_gains`).
 """
 
 from __future__ import annotations
@@ -72,6 +73,31 @@ class NodeGains:
         actions = worth.argmax(axis=1)
         q = np.arange(worth.shape[0])
         return actions, successors[q, actions], worth[q, actions]
+
+
+def gradient_gains(lam, pi_gradient, lam_gradient, nu_gradient) -> NodeGains:
+    """:class:`NodeGains` from the likelihood's gradients by an agent's tables alone, for engines
+    that give no derivative by the joint step ``pi(a | q) lam(n' | q, o)`` (the factored one).
+
+    ``dL/dpi(q, a)`` is the worth of action ``a`` at node ``q`` with the current successors, and
+    ``dL/dlam(q, o, n')`` that of successor ``n'`` after the current action.  The future is taken
+    as the latter for every action, and the reward as the rest of the former, so that
+    :meth:`NodeGains.best` picks, per node, the action that is best with the current successors and
+    the successors that are best after the current action: the joint choice to first order, which
+    :mod:`decpomdp.planners.improve` keeps only where the value rises.  Constants per node (the
+    gradients of normalised tables are defined up to them) do not change the choice.
+
+    Examples
+    --------
+    >>> lam = np.ones((1, 2, 1)); g = gradient_gains(lam, np.array([[1.0, 3.0]]), np.full((1, 2, 1), 0.5), np.ones(1))
+    >>> g.best()[0], g.reward.tolist()
+    (array([1]), [[0.0, 2.0]])
+    """
+    lam, pi_gradient, lam_gradient = (np.asarray(x, dtype=float) for x in (lam, pi_gradient, lam_gradient))
+    Q, A = pi_gradient.shape
+    current = np.einsum("qon,qon->q", lam, lam_gradient)  # the successors' part of dL/dpi(q, .)
+    future = np.broadcast_to(lam_gradient[:, None, :, :], (Q, A) + lam_gradient.shape[1:])
+    return NodeGains(pi_gradient - current[:, None], future, np.asarray(nu_gradient, dtype=float))
 
 
 def fsc_slots(network, agent: int) -> tuple:

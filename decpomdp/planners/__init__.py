@@ -7,6 +7,8 @@ same way.  Built in:
 * ``em``, ``improve``, ``tied``, ``mealy`` (:mod:`.em_starts`): EM from a random Moore FSC,
   the same polished by improvement sweeps, the same with one controller shared by each class
   of interchangeable agents, EM from a random Mealy controller;
+* ``best-response`` (:mod:`.best_response`): EM, then alternating best responses of the agents
+  (each against the others held fixed, by enumeration where its choices are few);
 * ``looped-trees`` (:mod:`.looped_trees`): every policy tree of a small horizon, shared by
   interchangeable agents, looped back to its root and evaluated exactly;
 * ``periodic`` (:mod:`.periodic`): an MBDP search (:mod:`.mbdp`) into a
@@ -20,6 +22,7 @@ theirs under the ``decpomdp.planners`` entry points (:mod:`.registry`).
 """
 
 from .base import Context, PlannerError, run_planner
+from .best_response import BestResponsePlanner, Response, alternate, best_response
 from .baselines import baseline_policy, firefighting_baseline, myopic_policy, recycling_team_baseline
 from .em_starts import EMPlanner, ImprovePlanner, MealyPlanner, TiedPlanner
 from .looped_trees import LoopedTreesPlanner, looped_tree
@@ -30,6 +33,7 @@ from .periodic import PeriodicPlanner
 from .registry import ENTRY_POINT_GROUP, get_planner, planner_names, register_planner, unregister_planner
 
 __all__ = [
+    "BestResponsePlanner",
     "Context",
     "EMPlanner",
     "ENTRY_POINT_GROUP",
@@ -43,9 +47,12 @@ __all__ = [
     "OpenLoopPlanner",
     "PeriodicPlanner",
     "PlannerError",
+    "Response",
     "TiedPlanner",
     "TreeLayer",
+    "alternate",
     "baseline_policy",
+    "best_response",
     "firefighting_baseline",
     "get_planner",
     "grow_run",

@@ -18,6 +18,7 @@ from ...files import check_memory
 from ...models.cache import per_model
 from ..clusters import check_clusters, default_clusters
 from ..factored_messages import FORWARD_TOL, FactoredNetwork
+from ..gains import GainsError, NodeGains, gradient_gains
 from .base import Assessment, Engine, EStep, agent_counts, interface_sizes, register, work_seconds
 
 #: The exact engines' bound: from this many interface entries (joint states x
@@ -123,6 +124,20 @@ class FactoredEngine(Engine):
         likelihood, prior, step = net.counts(net.tables(policy), scale.span, scale.gamma)
         counts = agent_counts(self.model, net.prior_owners + net.step_owners, prior + step)
         return EStep(counts, likelihood, scale.value(likelihood), None)
+
+    def node_gains(self, policy, scale, agent: int) -> NodeGains:
+        """:class:`~decpomdp.inference.gains.NodeGains` of a Moore FSC agent against ``policy``, from the
+        approximate likelihood's gradients (:func:`gradient_gains`)."""
+        net = self.network
+        mine = {name: k for k, (i, name) in enumerate(net.step_owners) if i == agent}
+        prior = [k for k, (i, name) in enumerate(net.prior_owners) if i == agent]
+        if set(mine) != {"pi", "lam"} or len(prior) != 1:
+            raise GainsError(f"agent {agent}: node gains need a Moore FSC (tables nu, pi, lam), not tables "
+                             f"{sorted(mine)}")
+        tables = net.tables(policy)
+        _, prior_grads, step_grads = net.gradients(tables, scale.span, scale.gamma)
+        return gradient_gains(tables["step"][mine["lam"]], step_grads[mine["pi"]], step_grads[mine["lam"]],
+                              prior_grads[prior[0]])
 
     def value(self, policy, scale) -> float:
         """The approximate ``V(b0)``: Theorem 1's value of the forward likelihood under ``scale``."""
