@@ -34,12 +34,13 @@ def test_the_schedule_takes_turns(problems):
     assert kinds == ["improve", "periodic", "mealy", "periodic", "periodic", "open-loop", "periodic", "periodic",
                      "improve"]
     assert [p.layers for p in pipeline.SCHEDULE if isinstance(p, dp.planners.PeriodicPlanner)] == [3, 5, 3, 4, 3]
-    # Above two agents every other restart is EM's (with its sweeps); restart 2 ties the controllers of
-    # interchangeable agents where there are some.
-    many = [schedule.planner_for(dp.models.get("dectiger:3"), Settings(), k)[0] for k in range(6)]
-    assert many == ["improve", "periodic", "tied", "open-loop", "looped-trees", "mealy"]
+    # Above two agents restart 0 is EM's followed by best responses and growth; restarts 2 and 4 tie the
+    # controllers of interchangeable agents where there are some, and are best responses elsewhere.
+    many = [schedule.planner_for(dp.models.get("dectiger:3"), Settings(), k)[0] for k in range(7)]
+    assert many == ["best-response", "periodic", "tied", "open-loop", "looped-trees", "mealy", "best-response"]
     fire = [schedule.planner_for(dp.models.get("firefighting:3"), Settings(), k)[0] for k in range(6)]
-    assert fire == ["improve", "periodic", "improve", "open-loop", "improve", "mealy"]
+    assert fire == ["best-response", "periodic", "best-response", "open-loop", "best-response", "mealy"]
+    assert schedule.planner_for(dp.models.get("firefighting:3"), Settings(), 0)[1].grow == pipeline.GROWTH
     # A 1-node Mealy controller on Mars is 256 x 9^2 interface entries: not cheap, a periodic start instead.
     mars = dp.load(problems / "Mars.dpomdp", discount=0.9)
     assert schedule.planner_for(mars, Settings(), 2)[1] == pipeline.FALLBACK

@@ -28,7 +28,7 @@ from ..controllers import FSC
 from ..inference.plan import EngineChoice
 from ..runs import RunResult, StopReason
 from .em_starts import ImprovePlanner, _named, em_run
-from .improve import GAIN_TOL, Improver, _counts, _Recorder, round_policy
+from .improve import GAIN_TOL, Grower, Improver, _counts, _Recorder, round_policy
 from .registry import builtin
 
 #: The most deterministic controllers :func:`best_response` enumerates for one agent (beyond
@@ -215,9 +215,11 @@ def alternate(model, policy, *, discount=None, engines="auto", value=None, budge
     return policy, value, max_rounds
 
 
-def respond_run(context, run: RunResult) -> RunResult:
+def respond_run(context, run: RunResult, grow: int = 0) -> RunResult:
     """``run`` continued by rounding (phase ``"polish"``) and alternating best responses
-    (``"response"``), each improvement a record reported through ``context``; never worse than ``run``.
+    (``"response"``), then, while the value rises, growth (``"grow"``: one more node for an agent,
+    :meth:`~decpomdp.planners.Grower.grow`, up to ``grow`` more than it had) and responses again;
+    each improvement a record reported through ``context``; never worse than ``run``.
 
     Examples
     --------
@@ -238,11 +240,27 @@ def respond_run(context, run: RunResult) -> RunResult:
     if v > value + GAIN_TOL * max(1.0, abs(value)):
         policy, value = rounded, v
         record(policy, value, "polish")
-    if not context.late():
-        def on_response(p, v):
-            record(p, v, "response")
-            return context.late()
+    def on_response(p, v):
+        record(p, v, "response")
+        return context.late()
 
+    if not context.late():
+        policy, value, _ = alternate(context.model, policy, discount=context.discount, engines=context.engines,
+                                     value=value, clock=context.clock, callback=on_response)
+    # Growth once the responses stall: one more node where it raises the value, responses again.
+    grower = Grower(context.model, context.discount, context.engines, clock=context.clock)
+    caps = [c.size + grow for c in policy.controllers]
+    while grow and not context.late():
+        grew = False
+        for agent in range(context.model.n_agents):
+            policy, value, changed = grower.grow(policy, value, agent, caps[agent])
+            if changed:
+                grew = True
+                record(policy, value, "grow")
+            if context.late():
+                break
+        if not grew:
+            break
         policy, value, _ = alternate(context.model, policy, discount=context.discount, engines=context.engines,
                                      value=value, clock=context.clock, callback=on_response)
     if policy is run.policy:
@@ -258,8 +276,8 @@ def respond_run(context, run: RunResult) -> RunResult:
 class BestResponsePlanner(ImprovePlanner):
     """EM's restart (:class:`~decpomdp.planners.EMPlanner`), then alternating best responses
     (:func:`alternate`): each agent's controller replaced by its best deterministic one against
-    the others, by enumeration where its choices are few and by greedy node updates elsewhere,
-    until no agent improves.
+    the others, by enumeration where its choices are few and by local search elsewhere, until no
+    agent improves; then growth by up to ``grow`` nodes per agent (:func:`respond_run`).
 
     Examples
     --------
@@ -269,16 +287,28 @@ class BestResponsePlanner(ImprovePlanner):
     ('best-response', True)
     """
 
+    grow: int = 0
     name = "best-response"
 
     def describe(self, model, settings) -> str:
-        return super(ImprovePlanner, self).describe(model, settings) + \
+        text = super(ImprovePlanner, self).describe(model, settings) + \
             ", then rounding and alternating best responses of the agents"
+        if self.grow:
+            text += f", growing each controller by up to {self.grow} node{'s' if self.grow != 1 else ''} where " \
+                    "that helps"
+        return text
+
+    def sizes_note(self, model, settings) -> str | None:
+        """Why its controllers may be larger than ``Settings.nodes``."""
+        if not self.grow:
+            return None
+        return f"this start grows each controller by up to {self.grow} nodes beyond the nodes asked where that " \
+               "raises the value"
 
     def __call__(self, context) -> RunResult:
         run = em_run(context, self.start(context))
         if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
-            run = respond_run(context, run)
+            run = respond_run(context, run, self.grow)
         return _named(run, self.name)
 
 

@@ -14,7 +14,9 @@ on every model) by starts drawn from restart ``k``'s own seed
 
 * ``improve``: EM's restart ``k`` (the same random Moore FSC as
   ``algorithm="em"``) with rounding and sweeps; restart 0 is always this
-  one, so a solve never ends below plain EM's first restart;
+  one (above two agents ``best-response``, the same EM run followed by
+  alternating best responses and growth), so a solve never ends below plain
+  EM's first restart;
 * ``periodic`` (layers x width): MBDP periodic starts, EM and sweeps from them;
 * ``tied`` (above two agents, where some agents are interchangeable): the
   same with one controller shared by each class of interchangeable agents;
@@ -37,7 +39,7 @@ from dataclasses import dataclass
 
 from ..em.options import SettingsError
 from ..models import interchangeable_agents
-from ..planners import (ImprovePlanner, LoopedTreesPlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner,
+from ..planners import (BestResponsePlanner, ImprovePlanner, LoopedTreesPlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner,
                         PlannerError, TiedPlanner, get_planner, planner_names)
 from ..planners.base import describe_planner, sizes_note
 from ..planners.periodic import CHEAP, interface_entries
@@ -46,6 +48,9 @@ from ..planners.registry import reserve
 _IMPROVE = ImprovePlanner()
 _TIED = TiedPlanner()
 _TREES = LoopedTreesPlanner()
+#: Nodes the N-agent schedule's best-response restarts may add to each controller.
+GROWTH = 2
+_RESPOND = BestResponsePlanner(grow=GROWTH)
 
 #: Two agents: restart k's planner.  Each start is there because it reaches a benchmark's best
 #: known value that the others miss (``python benchmarks/quality.py``, ``benchmarks/results/quality.md``);
@@ -53,12 +58,13 @@ _TREES = LoopedTreesPlanner()
 SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0), MealyPlanner(1), PeriodicPlanner(5, 0), PeriodicPlanner(3, 2),
             OpenLoopPlanner(), PeriodicPlanner(4, 0), PeriodicPlanner(3, 1))
 
-#: More than two agents: every other restart is EM's with sweeps.  MBDP's joint trees (width ** agents)
-#: force narrow layers there, and EM from random starts finds the sensor networks' best values.
+#: More than two agents: restarts 0 and 6 are EM's followed by alternating best responses and
+#: growth (``best-response``): the sweeps' one-step gains stall there where trying every choice
+#: of one node does not.  MBDP's joint trees (width ** agents) force narrow layers there.
 #: Where some agents are interchangeable, restart 2 ties their controllers (``tied``) and restart 4
-#: searches every looped tree they can share (``looped-trees``); elsewhere both are ``improve``.
-SCHEDULE_MANY = (_IMPROVE, PeriodicPlanner(3, 0), _TIED, OpenLoopPlanner(), _TREES, MealyPlanner(1),
-                 _IMPROVE, PeriodicPlanner(4, 0))
+#: searches every looped tree they can share (``looped-trees``); elsewhere both are ``best-response``.
+SCHEDULE_MANY = (_RESPOND, PeriodicPlanner(3, 0), _TIED, OpenLoopPlanner(), _TREES, MealyPlanner(1),
+                 _RESPOND, PeriodicPlanner(4, 0))
 
 #: A Mealy start whose EM is not cheap is replaced by this periodic start.
 FALLBACK = PeriodicPlanner(4, 1)
@@ -115,7 +121,7 @@ class Pipeline:
         planner = schedule[k % len(schedule)]
         if isinstance(planner, (TiedPlanner, LoopedTreesPlanner)) and all(
                 len(c) == 1 for c in interchangeable_agents(model)):
-            planner = _IMPROVE  # nothing to tie
+            planner = _RESPOND  # nothing to tie
         if isinstance(planner, MealyPlanner):
             sizes = [planner.nodes * (a.observation.size + 1) for a in model.agents]
             if interface_entries(model, sizes) > CHEAP:

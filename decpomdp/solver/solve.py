@@ -10,6 +10,7 @@ turn or as tasks of :mod:`decpomdp.solver.parallel`, whichever planner it is.
 from __future__ import annotations
 
 import math
+import time
 
 import warnings
 
@@ -48,6 +49,33 @@ BOUNDS_WORK = 2 * 10 ** 8
 #: many entries of the flat joint transition table) is at most this: at least ten sweeps then fit
 #: :data:`BOUNDS_WORK` and the tables stay small; beyond, ``upper_bounds`` computes them on request.
 BOUNDS_SWEEP = 10 ** 8
+#: A time-limited solve whose values are approximate keeps back, for its Monte Carlo estimate,
+#: twice the time a few trial episodes say it takes, and at most this fraction of the limit.
+ESTIMATE_SHARE = 0.2
+
+
+def estimate_reserve(model, settings, seconds_left: float) -> float:
+    """Seconds a time-limited solve keeps back from its restarts for the Monte Carlo estimate of its
+    best policy: 0 where the values are exact or no episodes are asked; else twice the time of
+    ``Settings.episodes`` episodes, timed on a few of a random policy's, at most
+    :data:`ESTIMATE_SHARE` of ``seconds_left``.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> estimate_reserve(dp.models.dectiger(), dp.Settings().resolved(dp.models.dectiger()), 60.0)
+    0.0
+    """
+    if settings.episodes <= 0 or seconds_left <= 0:
+        return 0.0
+    start = random_policy(model, settings.nodes, seed=0)
+    if settings.engines.reported().plan(model, start).exact:
+        return 0.0
+    trial = min(settings.episodes, 20)
+    began = time.perf_counter()
+    simulate(model, start, episodes=trial, seed=0)
+    per_episode = (time.perf_counter() - began) / trial
+    return min(2.0 * per_episode * settings.episodes, ESTIMATE_SHARE * seconds_left)
 
 #: The bounds a solve computes.
 BOUND_NAMES = ("mdp", "qmdp", "fib")
@@ -218,6 +246,11 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     bounds = solve_bounds(model, settings, clock) if limit is not None else None
     if bounds is not None and bounds[1]:
         raise KeyboardInterrupt("interrupted before any policy was evaluated")
+    # Where the values are approximate, the restarts end early enough for the estimate to fit.
+    final_clock = clock
+    if clock.deadline is not None:
+        reserve = estimate_reserve(model, settings, clock.deadline - time.perf_counter())
+        clock = Clock(clock.start, clock.deadline - reserve)
     writer = None
     if execution.checkpoint is not None:
         writer = (execution.checkpoint if isinstance(execution.checkpoint, Checkpointer)
@@ -229,7 +262,7 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
         if writer is None:
             return
         try:
-            writer.write(model, settings, finished, {**partial, **live}, clock.seconds(), clock.limit)
+            writer.write(model, settings, finished, {**partial, **live}, final_clock.seconds(), final_clock.limit)
         except (OSError, ValueError) as exc:
             # A full disk, a path gone bad: the solve goes on, and its result still reaches its caller.
             warnings.warn(f"checkpoint {writer.path} not written ({exc}); the solve goes on without checkpoints",
@@ -300,7 +333,7 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
                                         planner=name)
     if not runs and not failures:
         raise KeyboardInterrupt("interrupted before any policy was evaluated")
-    result = _result(model, settings, runs, interrupted, clock, bounds) if runs else None
+    result = _result(model, settings, runs, interrupted, final_clock, bounds) if runs else None
     if not interrupted:
         save()
     if failures:
