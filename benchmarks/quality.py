@@ -20,6 +20,13 @@ Usage::
 
     python benchmarks/quality.py [--time-limit 60] [--only tiger box ...] [--workers 2] [--out benchmarks/results]
         [--name quality] [--quick]
+    python benchmarks/quality.py --many [fire3 fire10 ...] [--time-limit 600] [--out benchmarks/results]
+
+``--many``: the rows with more than two agents (:data:`MANY_SET`: ``dectiger:3``, fire fighting with
+3, 4 and 10 agents, the recycling team of 3 and 4, the sensor networks), each with its upper
+bounds (``SolveResult.bounds``), EM and the pipeline side by side, the values simulated with a 95%
+interval where they are approximate, and a plot of the best value so far against time
+(``quality-many.md``, ``.json``, ``.png`` unless ``--name`` says otherwise).
 
 Writes ``<name>.md``, ``<name>.json`` (:func:`harness.write_results`) and
 ``<name>.png`` into ``--out`` (``quality`` by default; the 600 s results are
@@ -58,6 +65,23 @@ PROBLEM_SET = {
 #: Problems whose target is "at least plain EM and the best one-node policy".
 RELATIVE = {"sensor4", "sensor4star", "sensor5P", "sensor5star", "tiger3"}
 
+#: More than two agents (issue 22's rows): name -> (label, model spec, target kind).  Kinds: ``"gap"``:
+#: at least EM + 5% of the gap between EM and the MDP bound; ``"above"``: above EM (intervals disjoint
+#: where the values are simulated); ``"better"``: simulated at least 5% better than EM, intervals
+#: disjoint; ``"em"``: at least EM, with the gap to the bound reported; a number: at least that.
+MANY_SET = {
+    "tiger3": ("dectiger:3", "dectiger:3", 19.0),
+    "fire3": ("firefighting:3", "firefighting:3", "gap"),
+    "fire4": ("firefighting:4", "firefighting:4", "gap"),
+    "recycle3": ("recycling-team:3", "recycling-team:3", "gap"),
+    "recycle4": ("recycling-team:4", "recycling-team:4", "above"),
+    "fire10": ("firefighting:10", "firefighting:10", "better"),
+    "sensor4": ("sensor net 4", PROBLEMS / "ndpomdp" / "example4_3-1.ndpomdp", "em"),
+    "sensor4star": ("sensor net 4 star", PROBLEMS / "ndpomdp" / "example4_star_3-1.ndpomdp", "em"),
+    "sensor5P": ("sensor net 5P", PROBLEMS / "ndpomdp" / "example5P_3-1.ndpomdp", "em"),
+    "sensor5star": ("sensor net 5 star", PROBLEMS / "ndpomdp" / "example5_star_3-1.ndpomdp", "em"),
+}
+
 
 def load(source):
     warnings.simplefilter("ignore")
@@ -94,6 +118,122 @@ def _periodic(c, width) -> bool:
         return False
 
 
+def curve(result) -> list:
+    """The best value so far against the solve's clock: ``[(seconds, value), ...]`` at each new best."""
+    records = sorted((r.seconds, r.value) for run in result.runs for r in run.history)
+    out, best = [], float("-inf")
+    for seconds, value in records:
+        if value > best:
+            best = value
+            out.append((seconds, value))
+    return out
+
+
+def run_many(name: str, algorithm: str, time_limit: float) -> dict:
+    """One N-agent (problem, algorithm) solve: the best value, its simulated estimate where the
+    values are approximate, the bounds and the best-so-far curve."""
+    label, source, _ = MANY_SET[name]
+    model = load(source) if isinstance(source, Path) else dp.models.get(source)
+    solved = harness.timed(dp.solve, model, algorithm=algorithm, restarts=100000, seed=0, time_limit=time_limit)
+    result = solved.value
+    best = max(result.runs, key=lambda r: r.value)
+    row = {"problem": name, "label": label, "algorithm": algorithm, "agents": model.n_agents, "best": result.value,
+           "exact": result.exact, "restarts": len(result.runs), "sizes": sizes(result.policy),
+           "best_restart": best.restart, "best_planner": best.planner, "seconds": solved.wall,
+           "cpu_seconds": solved.cpu, "curve": curve(result),
+           "bounds": None if result.bounds is None else dict(result.bounds.values)}
+    if result.exact:
+        check = dp.evaluate(model, result.policy)
+        row.update(evaluate=check, evaluate_matches=abs(check - result.value) <= 1e-9)
+    else:
+        e = result.estimate
+        row.update(evaluate_matches=True, estimate=None if e is None else
+                   {"mean": e.mean, "stderr": e.stderr, "episodes": e.episodes}, estimate_note=result.estimate_note)
+    return row
+
+
+def interval(row):
+    """``(low, high, text)``: the exact value, or the estimate's 95% interval."""
+    if row["exact"]:
+        return row["best"], row["best"], f"{row['best']:.4f}"
+    e = row.get("estimate")
+    if e is None:
+        return float("-inf"), float("inf"), f"{row['best']:.4f} (approximate, not simulated)"
+    half = 1.96 * e["stderr"]
+    return e["mean"] - half, e["mean"] + half, f"{e['mean']:.3f} +- {half:.3f} (simulated)"
+
+
+def judge(kind, em, pipe) -> tuple:
+    """``(target text, met)`` of an N-agent row."""
+    el, eh, _ = interval(em)
+    pl, ph, _ = interval(pipe)
+    mdp = (pipe["bounds"] or {}).get("mdp")
+    if isinstance(kind, (int, float)) and not isinstance(kind, bool):
+        return f">= {kind:g}", pl >= kind
+    if kind == "gap":
+        if mdp is None:
+            return "EM + 5% of the gap to the MDP bound (no bound)", False
+        bar = em["best"] + 0.05 * (mdp - em["best"])
+        return f">= {bar:.4f} (EM + 5% of the gap to the MDP bound {mdp:.4f})", pipe["best"] >= bar - 1e-9
+    if kind == "above":
+        return "above EM, intervals disjoint", pl > eh
+    if kind == "better":
+        e_mean = (el + eh) / 2
+        bar = e_mean + 0.05 * abs(e_mean)
+        return f"simulated >= {bar:.3f} (5% better than EM), intervals disjoint", (pl + ph) / 2 >= bar and pl > eh
+    return f">= EM {em['best']:.4f}", pipe["best"] >= em["best"] - 1e-9
+
+
+def many_table(names, by, time_limit, workers):
+    table = harness.Table(
+        ["problem", "agents", "target", "upper bound (mdp / best)", "EM", "pipeline", "gap to the best bound",
+         "pipeline sizes", "best restart (planner)", "restarts (EM / pipeline)", "met"],
+        title=f"More than two agents: EM against the pipeline (seed 0, {time_limit:g} s per problem and algorithm)",
+        note=f"{workers} processes (the two algorithms of a problem side by side); exact values equal `decpomdp "
+             "evaluate` of the policy to 1e-9; simulated values: the solve's Monte Carlo estimate with its 95% "
+             "interval (`decpomdp simulate` repeats it).", echo=False)
+    for n in names:
+        em, pipe = by[(n, "em")], by[(n, "pipeline")]
+        target, met = judge(MANY_SET[n][2], em, pipe)
+        b = pipe["bounds"] or {}
+        best_bound = min(b.values()) if b else None
+        bound_text = "-" if not b else f"{b.get('mdp', float('nan')):.4f} / {best_bound:.4f}"
+        gap = "-" if best_bound is None else f"{best_bound - pipe['best']:.4f}"
+        table.add(em["label"], em["agents"], target, bound_text, interval(em)[2], interval(pipe)[2], gap,
+                  pipe["sizes"], f"{pipe['best_restart']} ({pipe['best_planner']})",
+                  f"{em['restarts']} / {pipe['restarts']}", "yes" if met else "no")
+    return table
+
+
+def plot_many(names, by, path, time_limit):
+    from decpomdp.plot import figure, save_figure
+
+    cols = 4
+    rows_ = -(-len(names) // cols)
+    fig = figure((1400, 330 * rows_), 100)
+    axes = fig.subplots(rows_, cols, squeeze=False).ravel()
+    for ax, n in zip(axes, names):
+        for algorithm, style in (("pipeline", dict(color="black", lw=1.8)), ("em", dict(color="tab:orange", lw=1.2))):
+            row = by[(n, algorithm)]
+            xs = [s for s, _ in row["curve"]] + [time_limit]
+            ys = [v for _, v in row["curve"]] + [row["best"]]
+            ax.step(xs, ys, where="post", label="pipeline" if algorithm == "pipeline" else "plain EM", **style)
+        b = by[(n, "pipeline")]["bounds"] or {}
+        if b:
+            ax.axhline(min(b.values()), color="gray", ls=":", lw=1, label="best upper bound")
+        ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlim(0, time_limit)
+        ax.set_title(MANY_SET[n][0], fontsize="medium")
+        ax.set_xlabel("seconds")
+        ax.set_ylabel("best value so far")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize="small", loc="lower right")
+    for ax in axes[len(names):]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
 def run(name: str, algorithm: str, time_limit: float) -> dict:
     label, source, _ = PROBLEM_SET[name]
     model = load(source)
@@ -115,12 +255,17 @@ def run(name: str, algorithm: str, time_limit: float) -> dict:
 def main(argv=None) -> int:
     parser = harness.parser(__doc__, out=harness.RESULTS, quick="Dec-Tiger only, 2 s per algorithm")
     parser.add_argument("--only", nargs="+", choices=list(PROBLEM_SET))
+    parser.add_argument("--many", nargs="*", choices=list(MANY_SET), default=None,
+                        help="the N-agent rows instead (none named: all of them), with bounds and a value-against-time "
+                             "plot")
     parser.add_argument("--time-limit", type=float, default=60.0,
                         help="seconds per problem and algorithm (the issue's full budget: 600)")
     parser.add_argument("--workers", type=int, default=2, help="processes (2: the two algorithms side by side)")
     parser.add_argument("--name", default="quality", help="the results' file name, without suffix")
     args = harness.parse_args(parser, argv)
     harness.quick_defaults(parser, args, only=["tiger"], time_limit=2.0)
+    if args.many is not None:
+        return main_many(args)
     names = args.only or list(PROBLEM_SET)
     jobs = [(n, a, args.time_limit) for n in names for a in ("em", "pipeline")]
 
@@ -158,6 +303,29 @@ def main(argv=None) -> int:
             print(f"wrote {path}")
         plot(names, by, out / f"{args.name}.png", args.time_limit)
         print(f"wrote {out / f'{args.name}.png'}")
+    return 0 if all(r["evaluate_matches"] for r in rows) else 1
+
+
+def main_many(args) -> int:
+    names = args.many or list(MANY_SET)
+    jobs = [(n, a, args.time_limit) for n in names for a in ("em", "pipeline")]
+
+    def show(job, row):
+        print(f"{row['label']:18s} {row['algorithm']:9s} {interval(row)[2]} sizes {row['sizes']} "
+              f"restarts {row['restarts']} {row['seconds']:.0f} s", flush=True)
+
+    rows = harness.in_processes(run_many, jobs, args.workers, on_result=show)
+    by = {(r["problem"], r["algorithm"]): r for r in rows}
+    table = many_table(names, by, args.time_limit, args.workers)
+    print("\n" + table.markdown())
+    if args.out:
+        out = Path(args.out)
+        name = args.name if args.name != "quality" else "quality-many"
+        for path in harness.write_results(name, {"time_limit": args.time_limit, "rows": rows}, table.markdown(),
+                                          out, args.argv):
+            print(f"wrote {path}")
+        plot_many(names, by, out / f"{name}.png", args.time_limit)
+        print(f"wrote {out / f'{name}.png'}")
     return 0 if all(r["evaluate_matches"] for r in rows) else 1
 
 

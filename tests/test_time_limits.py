@@ -165,6 +165,22 @@ def test_a_solve_past_its_time_limit_leaves_the_estimate_out_and_says_why(tmp_pa
     assert time.perf_counter() - t0 < 30
 
 
+@pytest.mark.slow
+def test_a_time_limited_solve_with_approximate_values_keeps_time_for_its_estimate():
+    from decpomdp.solver.solve import ESTIMATE_SHARE, estimate_reserve
+
+    m = dp.models.get("firefighting:10")
+    settings = dp.Settings(nodes=1, max_iter=3, algorithm="em", episodes=2000).resolved(m)
+    reserve = estimate_reserve(m, settings, 8.0)
+    assert 0.0 < reserve <= ESTIMATE_SHARE * 8.0
+    assert estimate_reserve(dp.models.dectiger(), dp.Settings().resolved(dp.models.dectiger()), 8.0) == 0.0
+    t0 = time.perf_counter()
+    r = dp.solve(m, nodes=1, max_iter=3, algorithm="em", episodes=2000, time_limit=8.0, bounds=False)
+    assert not r.exact and len(r.runs) >= 2  # restarts ran until their (earlier) deadline
+    assert r.estimate is not None and r.estimate.episodes == settings.episodes and r.estimate_note is None
+    assert time.perf_counter() - t0 < 8.0 + 5.0
+
+
 # -- an E-step that cannot fit the time limit, engines that are not asked for ------------------------
 @pytest.mark.slow
 def test_an_e_step_longer_than_the_time_limit_is_refused_before_the_solve():

@@ -72,6 +72,7 @@ def estimate_reserve(model, settings, seconds_left: float) -> float:
     if settings.engines.reported().plan(model, start).exact:
         return 0.0
     trial = min(settings.episodes, 20)
+    simulate(model, start, episodes=1, seed=0)  # the first episode builds the sampler's tables: not timed
     began = time.perf_counter()
     simulate(model, start, episodes=trial, seed=0)
     per_episode = (time.perf_counter() - began) / trial
@@ -247,7 +248,7 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
     if bounds is not None and bounds[1]:
         raise KeyboardInterrupt("interrupted before any policy was evaluated")
     # Where the values are approximate, the restarts end early enough for the estimate to fit.
-    final_clock = clock
+    final_clock, reserve = clock, 0.0
     if clock.deadline is not None:
         reserve = estimate_reserve(model, settings, clock.deadline - time.perf_counter())
         clock = Clock(clock.start, clock.deadline - reserve)
@@ -333,7 +334,7 @@ def solve(model, settings: Settings | None = None, *, callback=None, on_restart=
                                         planner=name)
     if not runs and not failures:
         raise KeyboardInterrupt("interrupted before any policy was evaluated")
-    result = _result(model, settings, runs, interrupted, final_clock, bounds) if runs else None
+    result = _result(model, settings, runs, interrupted, final_clock, bounds, reserve) if runs else None
     if not interrupted:
         save()
     if failures:
@@ -391,11 +392,13 @@ def solve_bounds(model, settings: Settings, clock: Clock | None = None, interrup
         return none(f"failed: {type(exc).__name__}: {exc}"), False
 
 
-def _result(model, settings, runs: dict, interrupted: bool, clock: Clock, bounds=None) -> SolveResult:
+def _result(model, settings, runs: dict, interrupted: bool, clock: Clock, bounds=None,
+            reserve: float = 0.0) -> SolveResult:
     """The best of ``runs``, with its upper bounds (``bounds``: :func:`solve_bounds`'s, computed
     now where not given) and a Monte Carlo
-    estimate where its value is approximate (within the time limit: an estimate the deadline cuts
-    is left out, and ``estimate_note`` says why)."""
+    estimate where its value is approximate (within the time limit, or the ``reserve`` seconds
+    kept for it where a restart's last iteration ran into them: an estimate the deadline cuts is
+    left out, and ``estimate_note`` says why)."""
     ordered = [runs[k] for k in sorted(runs)]
     best = max(ordered, key=lambda r: r.value)
     # First the bounds: within BOUNDS_WORK they take a fraction of a second, the estimate may take long.
@@ -408,6 +411,8 @@ def _result(model, settings, runs: dict, interrupted: bool, clock: Clock, bounds
         exact = settings.engines.reported().plan(model, best.policy).exact  # the engine of the reported values
         if not exact and settings.episodes > 0 and not interrupted:
             try:
+                if reserve > 0.0 and clock.deadline is not None:
+                    clock = Clock(clock.start, max(clock.deadline, time.perf_counter() + reserve))
                 with watching(clock):
                     estimate = simulate(model, best.policy, episodes=settings.episodes, seed=settings.seed)
             except KeyboardInterrupt:  # the policy and its value stand; only the estimate is missing
