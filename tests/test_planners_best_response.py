@@ -3,6 +3,7 @@ start node, evaluated by ``dp.evaluate`` (not by the engine the planner uses).""
 
 import itertools
 
+import numpy as np
 import pytest
 
 import decpomdp as dp
@@ -101,3 +102,22 @@ def test_the_best_response_planner_is_never_below_em_s_restart():
     assert {h.phase for h in br.runs[0].history} <= {"em", "polish", "response"}
     for agent in range(2):  # it stopped where no agent improves alone
         assert brute_force(m, br.policy, agent) <= br.value + 1e-9
+
+
+def test_under_a_time_limit_em_leaves_the_responses_their_share():
+    """Fire fighting's EM runs for a minute and more; with 4 s, EM stops at half of them and the
+    responses and growth use the rest, within the limit."""
+    from decpomdp.planners import Context
+    from decpomdp.planners.best_response import BestResponsePlanner
+    from decpomdp.runs import Clock
+
+    m = dp.models.get("firefighting:3")
+    planner = BestResponsePlanner(grow=1, em_share=0.5)
+    context = Context(m, dp.Settings(nodes=2), 0, np.random.SeedSequence(0), clock=Clock.started(4.0))
+    run = planner(context)
+    em = [h for h in run.history if h.phase == "em"]
+    assert em and em[-1].seconds < 2.5
+    assert {h.phase for h in run.history} & {"response", "grow"}
+    assert run.value > em[-1].value
+    assert abs(run.value - dp.evaluate(m, run.policy)) < 1e-9
+    assert context.clock.seconds() < 4.0 + 2.0

@@ -19,14 +19,16 @@ rises, so no agent's response lowers the joint value.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..controllers import FSC
 from ..inference.plan import EngineChoice
-from ..runs import RunResult, StopReason
+from ..runs import Clock, RunResult, StopReason
 from .em_starts import ImprovePlanner, _named, em_run
 from .improve import GAIN_TOL, Grower, Improver, _counts, _Recorder, round_policy
 from .registry import builtin
@@ -277,7 +279,8 @@ class BestResponsePlanner(ImprovePlanner):
     """EM's restart (:class:`~decpomdp.planners.EMPlanner`), then alternating best responses
     (:func:`alternate`): each agent's controller replaced by its best deterministic one against
     the others, by enumeration where its choices are few and by local search elsewhere, until no
-    agent improves; then growth by up to ``grow`` nodes per agent (:func:`respond_run`).
+    agent improves; then growth by up to ``grow`` nodes per agent (:func:`respond_run`).  Under a
+    time limit, EM's iterations stop at ``em_share`` of the time left (1: EM's run is plain EM's).
 
     Examples
     --------
@@ -288,6 +291,7 @@ class BestResponsePlanner(ImprovePlanner):
     """
 
     grow: int = 0
+    em_share: float = 1.0
     name = "best-response"
 
     def describe(self, model, settings) -> str:
@@ -306,9 +310,18 @@ class BestResponsePlanner(ImprovePlanner):
                "raises the value"
 
     def __call__(self, context) -> RunResult:
-        run = em_run(context, self.start(context))
-        if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
+        start = self.start(context)
+        em_context = context
+        if context.deadline is not None and self.em_share < 1.0:
+            # Under a time limit EM may take only its share of the time left: the responses follow.
+            now = time.perf_counter()
+            em_context = dataclasses.replace(
+                context, clock=Clock(context.clock.start, now + self.em_share * max(context.deadline - now, 0.0)))
+        run = em_run(em_context, start)
+        if not run.interrupted and not context.late():
             run = respond_run(context, run, self.grow)
+            if run.stopped == StopReason.TIME_LIMIT and not context.late():  # EM's share ended, not the solve
+                run = dataclasses.replace(run, stopped=StopReason.FINISHED)
         return _named(run, self.name)
 
 

@@ -50,7 +50,9 @@ _TIED = TiedPlanner()
 _TREES = LoopedTreesPlanner()
 #: Nodes the N-agent schedule's best-response restarts may add to each controller.
 GROWTH = 2
-_RESPOND = BestResponsePlanner(grow=GROWTH)
+#: Under a time limit, the share of the time left that their EM may take before the responses.
+EM_SHARE = 0.5
+_RESPOND = BestResponsePlanner(grow=GROWTH, em_share=EM_SHARE)
 
 #: Two agents: restart k's planner.  Each start is there because it reaches a benchmark's best
 #: known value that the others miss (``python benchmarks/quality.py``, ``benchmarks/results/quality.md``);
