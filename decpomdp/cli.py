@@ -671,9 +671,18 @@ def _write_text(out: str, text: str) -> int:
     return 0
 
 
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Help whose lines break between words only, never inside a name such as ``best-response``."""
+
+    def _split_lines(self, text, width):
+        import textwrap
+
+        return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width, break_on_hyphens=False)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="decpomdp", description="DEC-POMDP planning as probabilistic inference",
-                                     formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXIT_STATUS_HELP)
+                                     formatter_class=_HelpFormatter, epilog=EXIT_STATUS_HELP)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("info", help="describe a model")
@@ -709,7 +718,7 @@ def build_parser() -> argparse.ArgumentParser:
     default = Settings.default
     p = sub.add_parser(
         "solve", help="plan controllers: restarts of EM, the pipeline or any planner; keep the best",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_HelpFormatter,
         description="Plan finite-state controllers with restarts of the algorithm's planners (default: the "
                     "pipeline, EM of Kumar & Zilberstein 2010 among its starts); keep the best.",
         epilog="""progress:
@@ -741,7 +750,7 @@ interruption:
                    help="probability floor for controller tables, in [0, 1) (default 0: off)")
     p.add_argument("--algorithm", choices=algorithm_names(), default=None, metavar="NAME",
                    help=f"what runs the restarts (default {default('algorithm')}): pipeline (restarts take turns "
-                        "among EM with sweeps, periodic MBDP, Mealy and open-loop starts), em (EM alone, the "
+                        "among EM with sweeps or best responses, periodic MBDP, Mealy and open-loop starts), em (EM alone, the "
                         "paper's), improve (EM, then improvement sweeps), or any planner by name: "
                         f"{', '.join(n for n in algorithm_names() if n not in ('pipeline', 'em', 'improve'))} "
                         "(and those installed under the decpomdp.planners entry points)")

@@ -29,10 +29,12 @@ def factored_uses(monkeypatch):
 @pytest.mark.slow
 def test_every_evaluation_of_a_pipeline_solve_uses_the_user_s_clusters(factored_uses):
     m = dp.models.firefighting(3)  # a fresh model: plans are kept per model
-    r = dp.solve(m, method="factored", clusters=CLUSTERS, nodes=2, restarts=4, max_iter=5, seed=0, episodes=0)
+    # discount 0.5: the factored series is 8 times shorter than at 0.9, every evaluation as many times faster
+    r = dp.solve(m, method="factored", clusters=CLUSTERS, nodes=1, restarts=4, max_iter=5, seed=0, episodes=0,
+                 discount=0.5)
     phases = {h.phase for run in r.runs for h in run.history}
-    assert [run.planner for run in r.runs] == ["improve", "periodic", "improve", "open-loop"]
-    assert {"em", "open-loop"} <= phases and phases & {"sweep", "polish", "grow"}
+    assert [run.planner for run in r.runs] == ["best-response", "periodic", "best-response", "open-loop"]
+    assert {"em", "open-loop"} <= phases and phases & {"response", "polish", "grow"}
     assert {name for name, _ in factored_uses} == {"value", "e_step", "node_gains"}
     assert {clusters for _, clusters in factored_uses} == {AS_PLANNED}
 

@@ -182,10 +182,11 @@ def _is_deterministic(c: FSC) -> bool:
 
 
 def alternate(model, policy, *, discount=None, engines="auto", value=None, budget: int = RESPONSE_BUDGET,
-              clock=None, max_rounds: int = 50, callback=None) -> tuple:
+              clock=None, max_rounds: int = 50, callback=None, counter=None) -> tuple:
     """Best responses agent after agent (each class of tied agents once) until a whole round
     improves none: ``(policy, value, rounds)``.  ``callback(policy, value)`` after every improving
-    response; returning True stops.
+    response; returning True stops.  ``counter``: an object whose ``evaluations`` the responses'
+    evaluations are added to (an :class:`~decpomdp.planners.Improver`'s, for the run's records).
 
     Examples
     --------
@@ -206,6 +207,8 @@ def alternate(model, policy, *, discount=None, engines="auto", value=None, budge
             seen.add(id(c))
             r = best_response(model, policy, agent, discount=discount, engines=engines, value=value, budget=budget,
                               clock=clock)
+            if counter is not None:
+                counter.evaluations += r.evaluated
             if r.policy is not policy:
                 policy, value, improved = r.policy, r.value, True
                 if callback is not None and callback(policy, value):
@@ -234,11 +237,11 @@ def respond_run(context, run: RunResult, grow: int = 0) -> RunResult:
     >>> r.value >= run.value, {h.phase for h in r.history} - {"em"} <= {"polish", "response"}
     (True, True)
     """
-    improver = Improver(context.model, context.discount, context.engines, clock=context.clock)
-    record = _Recorder(context, run.history, *_counts(run), improver)
+    grower = Grower(context.model, context.discount, context.engines, clock=context.clock)
+    record = _Recorder(context, run.history, *_counts(run), grower)  # its E-steps count every evaluation
     policy, value = run.policy, run.value
     rounded = round_policy(policy)
-    v = improver.value(rounded)
+    v = grower.value(rounded)
     if v > value + GAIN_TOL * max(1.0, abs(value)):
         policy, value = rounded, v
         record(policy, value, "polish")
@@ -248,9 +251,8 @@ def respond_run(context, run: RunResult, grow: int = 0) -> RunResult:
 
     if not context.late():
         policy, value, _ = alternate(context.model, policy, discount=context.discount, engines=context.engines,
-                                     value=value, clock=context.clock, callback=on_response)
+                                     value=value, clock=context.clock, callback=on_response, counter=grower)
     # Growth once the responses stall: one more node where it raises the value, responses again.
-    grower = Grower(context.model, context.discount, context.engines, clock=context.clock)
     caps = [c.size + grow for c in policy.controllers]
     while grow and not context.late():
         grew = False
@@ -264,7 +266,7 @@ def respond_run(context, run: RunResult, grow: int = 0) -> RunResult:
         if not grew:
             break
         policy, value, _ = alternate(context.model, policy, discount=context.discount, engines=context.engines,
-                                     value=value, clock=context.clock, callback=on_response)
+                                     value=value, clock=context.clock, callback=on_response, counter=grower)
     if policy is run.policy:
         return run
     exact = context.reported_value(policy)
