@@ -71,7 +71,7 @@ def test_large_files_are_too_big_to_flatten_and_solve_decomposed(problems, name)
     assert joint_obs > 1e8  # P(s', o | s, a) flattened: ~1e9 entries and more
     start = dp.random_policy(m, 2, seed=0)
     assert dp.plan(m, start).interface == m.n_states * 2 ** m.n_agents
-    r = dp.solve(m, nodes=2, restarts=1, seed=0, max_iter=40, tol=1e-8)
+    r = dp.solve(m, algorithm="improve", nodes=2, restarts=1, seed=0, max_iter=40, tol=1e-8)
     assert r.runs[0].e_steps == 41 and monotone(r.history)
     assert all(not c.whole and c.model.n_agents == 2 and c.size <= 60 for c in components(m, start))
     # The exact value of the best policy is its E-step's (Theorem 1) value.
@@ -121,7 +121,7 @@ def test_em_beats_the_best_one_node_and_random_policies(name):
     rand = [dp.evaluate(m, dp.random_policy(m, 2, seed=k)) for k in range(5)]
     # 200 iterations: every layout is then well above the one-node optimum
     # (11-helix overtakes it after about 100); converged values are higher still.
-    r = dp.solve(m, nodes=2, restarts=1, seed=0, max_iter=200, tol=1e-8)
+    r = dp.solve(m, algorithm="improve", nodes=2, restarts=1, seed=0, max_iter=200, tol=1e-8)
     assert monotone(r.history)
     assert r.value >= one + 1e-6 * abs(one)
     assert r.value >= max(rand)

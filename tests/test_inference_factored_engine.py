@@ -209,8 +209,8 @@ def test_bad_clusters_are_refused_with_the_name(clusters, message):
 @pytest.mark.slow
 def test_cli_solve_prints_the_engine_and_writes_the_estimate(tmp_path, capsys):
     out = tmp_path / "ff6.json"
-    assert main(["solve", "firefighting:6", "--nodes", "2", "--restarts", "1", "--max-iter", "3",
-                 "--episodes", "1000", "--out", str(out)]) == 0
+    assert main(["solve", "firefighting:6", "--algorithm", "improve", "--nodes", "2", "--restarts", "1",
+                 "--max-iter", "3", "--episodes", "1000", "--out", str(out)]) == 0
     text = capsys.readouterr()
     printed = text.out + text.err
     assert "engine factored (auto)" in printed
