@@ -77,12 +77,7 @@ def run(name: str, algorithm: str, limit: float) -> dict:
     """One (benchmark, algorithm) solve: the best-so-far curve over the solve's clock."""
     model = load(BENCHMARKS[name][1])
     result = dp.solve(model, seed=0, time_limit=limit, algorithm=algorithm)
-    records = sorted((r.seconds, r.value) for run in result.runs for r in run.history)
-    curve, best = [], float("-inf")
-    for seconds, value in records:
-        if value > best:
-            best = value
-            curve.append((seconds, value))
+    curve = harness.best_so_far(result)
     start = result.runs[0].history[0].value
     return {"problem": name, "algorithm": algorithm, "best": result.value, "start": start, "curve": curve,
             "restarts": len(result.runs), "evaluate": dp.evaluate(model, result.policy)}
@@ -95,30 +90,17 @@ def reached(curve, start: float, target: float, fraction: float, tolerance: floa
 
 
 def plot(rows, path, names, limit: float) -> None:
-    from decpomdp.plot import figure, save_figure
+    from decpomdp.plot import figure
 
     fig = figure((1200, 700), 100)
     axes = fig.subplots(2, 3).ravel()
     for ax, name in zip(axes, names):
-        for algorithm, style in (("pipeline", dict(color="black", lw=1.8)), ("em", dict(color="tab:orange", lw=1.2))):
-            row = next(r for r in rows if r["problem"] == name and r["algorithm"] == algorithm)
-            xs = [s for s, _ in row["curve"]] + [limit]
-            ys = [v for _, v in row["curve"]] + [row["best"]]
-            ax.step(xs, ys, where="post", label="default (pipeline)" if algorithm == "pipeline" else "plain EM", **style)
-        top, low = known(name)[0], row["one_node"]
+        by = {r["algorithm"]: r for r in rows if r["problem"] == name}
+        harness.anytime_panel(ax, by, limit, BENCHMARKS[name][0], {"pipeline": "default (pipeline)", "em": "plain EM"})
+        top, low = known(name)[0], by["em"]["one_node"]
         ax.axhline(top, color="gray", ls=":", lw=1, label="best known")
         ax.set_ylim(low - 0.1 * (top - low), top + 0.05 * (top - low))  # from the best one-node policy up
-        ax.set_xscale("symlog", linthresh=1.0)
-        ax.set_xlim(0, limit)
-        ax.set_title(BENCHMARKS[name][0], fontsize="medium")
-        ax.set_xlabel("seconds")
-        ax.set_ylabel("best value so far")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize="small", loc="lower right")
-    for ax in axes[len(names):]:
-        ax.set_visible(False)
-    fig.tight_layout()
-    save_figure(fig, path)
+    harness.save_panels(fig, axes, len(names), path)
 
 
 def main(argv=None) -> int:

@@ -647,3 +647,57 @@ def seconds(x: float) -> str:
         return f"{x * 1e3:.2f} ms"
     return f"{x:.2f} s"
 
+
+
+# -- anytime curves -------------------------------------------------------------------------------
+def best_so_far(result) -> list:
+    """A solve's best value so far against its clock: ``[(seconds, value), ...]`` at each new best
+    (every record of every restart carries the solve's clock).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as N
+    >>> r = N(runs=[N(history=[N(seconds=1.0, value=2.0), N(seconds=3.0, value=1.0)]),
+    ...             N(history=[N(seconds=2.0, value=5.0)])])
+    >>> best_so_far(r)
+    [(1.0, 2.0), (2.0, 5.0)]
+    """
+    records = sorted((r.seconds, r.value) for run in result.runs for r in run.history)
+    out, best = [], float("-inf")
+    for s, value in records:
+        if value > best:
+            best = value
+            out.append((s, value))
+    return out
+
+
+#: The curves' styles: the pipeline (the default) black, plain EM orange.
+CURVE_STYLES = (("pipeline", dict(color="black", lw=1.8)), ("em", dict(color="tab:orange", lw=1.2)))
+
+
+def anytime_panel(ax, rows: dict, limit: float, title: str, labels=None) -> None:
+    """One panel of best-so-far curves: ``rows[algorithm]`` with ``curve`` and ``best``, drawn as
+    steps to ``limit`` seconds on a symlog time axis."""
+    labels = labels or {"pipeline": "pipeline", "em": "plain EM"}
+    for algorithm, style in CURVE_STYLES:
+        row = rows[algorithm]
+        xs = [s for s, _ in row["curve"]] + [limit]
+        ys = [v for _, v in row["curve"]] + [row["best"]]
+        ax.step(xs, ys, where="post", label=labels[algorithm], **style)
+    ax.set_xscale("symlog", linthresh=1.0)
+    ax.set_xlim(0, limit)
+    ax.set_title(title, fontsize="medium")
+    ax.set_xlabel("seconds")
+    ax.set_ylabel("best value so far")
+    ax.grid(True, alpha=0.3)
+
+
+def save_panels(fig, axes, used: int, path) -> None:
+    """The legend on the first panel, the unused panels hidden, the figure saved to ``path``."""
+    from decpomdp.plot import save_figure
+
+    axes[0].legend(fontsize="small", loc="lower right")
+    for ax in axes[used:]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    save_figure(fig, path)

@@ -118,17 +118,6 @@ def _periodic(c, width) -> bool:
         return False
 
 
-def curve(result) -> list:
-    """The best value so far against the solve's clock: ``[(seconds, value), ...]`` at each new best."""
-    records = sorted((r.seconds, r.value) for run in result.runs for r in run.history)
-    out, best = [], float("-inf")
-    for seconds, value in records:
-        if value > best:
-            best = value
-            out.append((seconds, value))
-    return out
-
-
 def run_many(name: str, algorithm: str, time_limit: float) -> dict:
     """One N-agent (problem, algorithm) solve: the best value, its simulated estimate where the
     values are approximate, the bounds and the best-so-far curve."""
@@ -140,7 +129,7 @@ def run_many(name: str, algorithm: str, time_limit: float) -> dict:
     row = {"problem": name, "label": label, "algorithm": algorithm, "agents": model.n_agents, "best": result.value,
            "exact": result.exact, "restarts": len(result.runs), "sizes": sizes(result.policy),
            "best_restart": best.restart, "best_planner": best.planner, "seconds": solved.wall,
-           "cpu_seconds": solved.cpu, "curve": curve(result),
+           "cpu_seconds": solved.cpu, "curve": harness.best_so_far(result),
            "bounds": None if result.bounds is None else dict(result.bounds.values)}
     if result.exact:
         check = dp.evaluate(model, result.policy)
@@ -206,32 +195,18 @@ def many_table(names, by, time_limit, workers):
 
 
 def plot_many(names, by, path, time_limit):
-    from decpomdp.plot import figure, save_figure
+    from decpomdp.plot import figure
 
     cols = 4
     rows_ = -(-len(names) // cols)
     fig = figure((1400, 330 * rows_), 100)
     axes = fig.subplots(rows_, cols, squeeze=False).ravel()
     for ax, n in zip(axes, names):
-        for algorithm, style in (("pipeline", dict(color="black", lw=1.8)), ("em", dict(color="tab:orange", lw=1.2))):
-            row = by[(n, algorithm)]
-            xs = [s for s, _ in row["curve"]] + [time_limit]
-            ys = [v for _, v in row["curve"]] + [row["best"]]
-            ax.step(xs, ys, where="post", label="pipeline" if algorithm == "pipeline" else "plain EM", **style)
+        harness.anytime_panel(ax, {a: by[(n, a)] for a in ("pipeline", "em")}, time_limit, MANY_SET[n][0])
         b = by[(n, "pipeline")]["bounds"] or {}
         if b:
             ax.axhline(min(b.values()), color="gray", ls=":", lw=1, label="best upper bound")
-        ax.set_xscale("symlog", linthresh=1.0)
-        ax.set_xlim(0, time_limit)
-        ax.set_title(MANY_SET[n][0], fontsize="medium")
-        ax.set_xlabel("seconds")
-        ax.set_ylabel("best value so far")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize="small", loc="lower right")
-    for ax in axes[len(names):]:
-        ax.set_visible(False)
-    fig.tight_layout()
-    save_figure(fig, path)
+    harness.save_panels(fig, axes, len(names), path)
 
 
 def run(name: str, algorithm: str, time_limit: float) -> dict:
