@@ -138,6 +138,11 @@ def run_many(name: str, algorithm: str, time_limit: float) -> dict:
         e = result.estimate
         row.update(evaluate_matches=True, estimate=None if e is None else
                    {"mean": e.mean, "stderr": e.stderr, "episodes": e.episodes}, estimate_note=result.estimate_note)
+        if MANY_SET[name][2] == "gap":  # an exact row: the approximate best evaluated exactly where it fits
+            try:
+                row["exact_value"] = dp.evaluate(model, result.policy, method="sparse")
+            except (MemoryError, ValueError) as exc:
+                row["exact_value_note"] = f"not evaluated exactly: {exc}"
     return row
 
 
@@ -145,6 +150,9 @@ def interval(row):
     """``(low, high, text)``: the exact value, or the estimate's 95% interval."""
     if row["exact"]:
         return row["best"], row["best"], f"{row['best']:.4f}"
+    if row.get("exact_value") is not None:
+        v = row["exact_value"]
+        return v, v, f"{v:.4f} (exact; the solve's approximation {row['best']:.4f})"
     e = row.get("estimate")
     if e is None:
         return float("-inf"), float("inf"), f"{row['best']:.4f} (approximate, not simulated)"
@@ -163,7 +171,7 @@ def judge(kind, em, pipe) -> tuple:
         if mdp is None:
             return "EM + 5% of the gap to the MDP bound (no bound)", False
         bar = em["best"] + 0.05 * (mdp - em["best"])
-        return f">= {bar:.4f} (EM + 5% of the gap to the MDP bound {mdp:.4f})", pipe["best"] >= bar - 1e-9
+        return f">= {bar:.4f} (EM + 5% of the gap to the MDP bound {mdp:.4f})", pl >= bar - 1e-9
     if kind == "above":
         return "above EM, intervals disjoint", pl > eh
     if kind == "better":

@@ -21,6 +21,7 @@ from ..models import check_model
 from ..inference import simulate
 from ..inference.bounds import TIME_UP, Bounds, BoundsWarning, upper_bounds
 from ..inference.plan import CostWarning
+from ..inference.clusters import default_clusters
 from ..inference.simulation import check_simulation_memory
 from ..planners import PlannerError
 from ..runs import Clock, StopReason, TimeUp, watching
@@ -56,7 +57,8 @@ ESTIMATE_SHARE = 0.2
 
 def estimate_reserve(model, settings, seconds_left: float) -> float:
     """Seconds a time-limited solve keeps back from its restarts for the Monte Carlo estimate of its
-    best policy: 0 where the values are exact or no episodes are asked; else twice the time of
+    best policy: 0 where no episodes are asked or the reported values are exact whatever the
+    controllers (the model does not split into clusters); else twice the time of
     ``Settings.episodes`` episodes, timed on a few of a random policy's, at most
     :data:`ESTIMATE_SHARE` of ``seconds_left``.
 
@@ -69,8 +71,10 @@ def estimate_reserve(model, settings, seconds_left: float) -> float:
     if settings.episodes <= 0 or seconds_left <= 0:
         return 0.0
     start = random_policy(model, settings.nodes, seed=0)
-    if settings.engines.reported().plan(model, start).exact:
-        return 0.0
+    if len(default_clusters(model, start)) < 2:
+        return 0.0  # one cluster: the automatic engine is exact for every policy
+    # Where the model splits into clusters, a restart's larger controllers (a periodic start, growth)
+    # may take the reported values to the factored engine even where the start's are exact.
     trial = min(settings.episodes, 20)
     simulate(model, start, episodes=1, seed=0)  # the first episode builds the sampler's tables: not timed
     began = time.perf_counter()
