@@ -22,7 +22,7 @@ theirs under the ``decpomdp.planners`` entry points (:mod:`.registry`).
 """
 
 from .base import Context, PlannerError, run_planner
-from .best_response import BestResponsePlanner, Response, alternate, best_response
+from .best_response import BestResponsePlanner, Response, alternate, best_response, respond_run, response_count
 from .baselines import baseline_policy, firefighting_baseline, myopic_policy, recycling_team_baseline
 from .em_starts import EMPlanner, ImprovePlanner, MealyPlanner, TiedPlanner
 from .looped_trees import LoopedTreesPlanner, looped_tree
@@ -69,6 +69,8 @@ __all__ = [
     "planner_names",
     "recycling_team_baseline",
     "register_planner",
+    "respond_run",
+    "response_count",
     "round_policy",
     "run_planner",
     "unregister_planner",
