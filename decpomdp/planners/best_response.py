@@ -30,7 +30,7 @@ from ..controllers import FSC
 from ..inference.plan import EngineChoice
 from ..runs import Clock, RunResult, StopReason
 from .em_starts import ImprovePlanner, _named, em_run
-from .improve import GAIN_TOL, Grower, Improver, _counts, _Recorder, round_policy
+from .improve import GAIN_TOL, Grower, Improver, _counts, _Recorder, growth_rounds, round_policy
 from .registry import builtin
 
 #: The most deterministic controllers :func:`best_response` enumerates for one agent (beyond
@@ -79,8 +79,9 @@ def best_response(model, policy, agent: int, *, discount=None, engines="auto", v
                   budget: int = RESPONSE_BUDGET, clock=None) -> Response:
     """Agent ``agent``'s best deterministic Moore FSC of its size against the others' controllers.
 
-    By enumeration where :func:`response_count` is at most ``budget``, otherwise by greedy node
-    updates until none raises the value (see the module notes).  The result is ``policy`` itself
+    By enumeration where :func:`response_count` is at most ``budget``, otherwise by local search
+    (the gains' greedy updates, then every choice of one node at a time, where a node has at most
+    ``budget`` choices) until no one node's change raises the value (see the module notes).  The result is ``policy`` itself
     unless a response raises ``value`` (the policy's value, computed if None).  Where the agent's
     controller is shared by other agents (tied), the response replaces it for all of them.
 
@@ -249,24 +250,15 @@ def respond_run(context, run: RunResult, grow: int = 0) -> RunResult:
         record(p, v, "response")
         return context.late()
 
+    def respond(p, v):
+        return alternate(context.model, p, discount=context.discount, engines=context.engines, value=v,
+                         clock=context.clock, callback=on_response, counter=grower)[:2]
+
     if not context.late():
-        policy, value, _ = alternate(context.model, policy, discount=context.discount, engines=context.engines,
-                                     value=value, clock=context.clock, callback=on_response, counter=grower)
-    # Growth once the responses stall: one more node where it raises the value, responses again.
-    caps = [c.size + grow for c in policy.controllers]
-    while grow and not context.late():
-        grew = False
-        for agent in range(context.model.n_agents):
-            policy, value, changed = grower.grow(policy, value, agent, caps[agent])
-            if changed:
-                grew = True
-                record(policy, value, "grow")
-            if context.late():
-                break
-        if not grew:
-            break
-        policy, value, _ = alternate(context.model, policy, discount=context.discount, engines=context.engines,
-                                     value=value, clock=context.clock, callback=on_response, counter=grower)
+        policy, value = respond(policy, value)
+    if grow:  # growth once the responses stall: one more node where it raises the value, responses again
+        policy, value = growth_rounds(grower, policy, value, [c.size + grow for c in policy.controllers], record,
+                                      respond)
     if policy is run.policy:
         return run
     exact = context.reported_value(policy)

@@ -297,6 +297,26 @@ def improve_run(context, run: RunResult) -> RunResult:
                      seed=run.seed, state=run.state, restart=run.restart, planner=run.planner)
 
 
+def growth_rounds(grower: Grower, policy, value: float, caps, record, improve) -> tuple:
+    """Rounds of growth until none adds a node or the clock is late: each agent's FSC gets the node
+    :meth:`Grower.grow` proposes, up to ``caps[agent]`` nodes (each accepted growth recorded as
+    ``record(policy, value, "grow")``), then ``improve(policy, value) -> (policy, value)`` runs
+    (sweeps, best responses).  Returns ``(policy, value)``."""
+    while not grower.late():
+        grew = False
+        for agent in range(grower.model.n_agents):
+            policy, value, changed = grower.grow(policy, value, agent, caps[agent])
+            if changed:
+                grew = True
+                record(policy, value, "grow")
+            if grower.late():
+                break
+        if not grew:
+            break
+        policy, value = improve(policy, value)
+    return policy, value
+
+
 def grow_run(context, run: RunResult) -> RunResult:
     """``run`` continued by controller growth: while the value rises, each agent's Moore FSC gets
     the node :meth:`~decpomdp.planners.Grower.grow` proposes, up to ``Settings.nodes`` nodes, with sweeps after every
@@ -323,19 +343,10 @@ def grow_run(context, run: RunResult) -> RunResult:
     record = _Recorder(context, run.history, last.e_steps if last else 0, last.m_steps if last else 0, grower)
     history = record.history
 
-    policy, value = run.policy, run.value
-    while not grower.late():
-        grew = False
-        for agent in range(model.n_agents):
-            policy, value, changed = grower.grow(policy, value, agent, caps[agent])
-            if changed:
-                grew = True
-                record(policy, value, "grow")
-            if grower.late():
-                break
-        if not grew:
-            break
-        policy, value, _ = grower.sweep(policy, value, callback=lambda p, v: record(p, v, "sweep"))
+    def sweep(p, v):
+        return grower.sweep(p, v, callback=lambda p, v: record(p, v, "sweep"))[:2]
+
+    policy, value = growth_rounds(grower, run.policy, run.value, caps, record, sweep)
     if len(history) == len(run.history):
         return run
     stopped = StopReason.TIME_LIMIT if grower.late() else StopReason.FINISHED
