@@ -30,7 +30,7 @@ from ..controllers import FSC
 from ..inference.plan import EngineChoice
 from ..runs import Clock, RunResult, StopReason
 from .em_starts import ImprovePlanner, _named, em_run
-from .improve import GAIN_TOL, Grower, Improver, _counts, _Recorder, growth_rounds, round_policy
+from .improve import GAIN_TOL, Grower, Improver, _counts, _Recorder, continued, growth_rounds, polished
 from .registry import builtin
 
 #: The most deterministic controllers :func:`best_response` enumerates for one agent (beyond
@@ -240,12 +240,8 @@ def respond_run(context, run: RunResult, grow: int = 0) -> RunResult:
     """
     grower = Grower(context.model, context.discount, context.engines, clock=context.clock)
     record = _Recorder(context, run.history, *_counts(run), grower)  # its E-steps count every evaluation
-    policy, value = run.policy, run.value
-    rounded = round_policy(policy)
-    v = grower.value(rounded)
-    if v > value + GAIN_TOL * max(1.0, abs(value)):
-        policy, value = rounded, v
-        record(policy, value, "polish")
+    policy, value = polished(run, grower, record)
+
     def on_response(p, v):
         record(p, v, "response")
         return context.late()
@@ -259,12 +255,7 @@ def respond_run(context, run: RunResult, grow: int = 0) -> RunResult:
     if grow:  # growth once the responses stall: one more node where it raises the value, responses again
         policy, value = growth_rounds(grower, policy, value, [c.size + grow for c in policy.controllers], record,
                                       respond)
-    if policy is run.policy:
-        return run
-    exact = context.reported_value(policy)
-    return RunResult(policy=policy, value=exact, likelihood=record.scale.likelihood(exact), history=record.history,
-                     converged=run.converged, stopped=StopReason.TIME_LIMIT if context.late() else run.stopped,
-                     seed=run.seed, state=run.state, restart=run.restart, planner=run.planner)
+    return continued(context, run, policy, record, context.late())
 
 
 @builtin("best-response")

@@ -271,14 +271,8 @@ def improve_run(context, run: RunResult) -> RunResult:
     """
     improver = Improver(context.model, context.discount, context.engines, clock=context.clock)
     record = _Recorder(context, run.history, *_counts(run), improver)
-    history, scale = record.history, record.scale
 
-    policy, value = run.policy, run.value
-    rounded = round_policy(policy)
-    v = improver.value(rounded)
-    if v > value + GAIN_TOL * max(1.0, abs(value)):
-        policy, value = rounded, v
-        record(policy, value, "polish")
+    policy, value = polished(run, improver, record)
     late = [False]
 
     def on_change(p, v):
@@ -289,11 +283,29 @@ def improve_run(context, run: RunResult) -> RunResult:
     if not context.late():
         policy, value, _ = improver.sweep(policy, value, callback=on_change)
         late[0] = late[0] or context.late()
+    return continued(context, run, policy, record, late[0])
+
+
+def polished(run: RunResult, improver: Improver, record) -> tuple:
+    """``run``'s policy rounded (:func:`round_policy`) where that raises the value, recorded as
+    ``"polish"``: ``(policy, value)``."""
+    policy, value = run.policy, run.value
+    rounded = round_policy(policy)
+    v = improver.value(rounded)
+    if v > value + GAIN_TOL * max(1.0, abs(value)):
+        policy, value = rounded, v
+        record(policy, value, "polish")
+    return policy, value
+
+
+def continued(context, run: RunResult, policy, record, late: bool) -> RunResult:
+    """``run`` continued to ``policy`` (``run`` itself where the policy is its own): the reported
+    value, the recorder's history, and the time limit as the stop reason where ``late``."""
     if policy is run.policy:
         return run
     exact = context.reported_value(policy)
-    return RunResult(policy=policy, value=exact, likelihood=scale.likelihood(exact), history=history,
-                     converged=run.converged, stopped=StopReason.TIME_LIMIT if late[0] else run.stopped,
+    return RunResult(policy=policy, value=exact, likelihood=record.scale.likelihood(exact), history=record.history,
+                     converged=run.converged, stopped=StopReason.TIME_LIMIT if late else run.stopped,
                      seed=run.seed, state=run.state, restart=run.restart, planner=run.planner)
 
 
