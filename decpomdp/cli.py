@@ -32,7 +32,7 @@ from .controllers.joint import file_notes
 from .draw import dbn_dot, draw_dbn, draw_policy, policy_dot
 from .em import ACCELERATORS
 from .files import atomic_write, check_output, format_bytes, memory_limit
-from .inference import METHODS, evaluate, plan, simulate
+from .inference import METHODS, evaluate, plan, simulate, value_plan
 from .inference.clusters import parse_clusters
 from .models import registry as models
 from .planners import PlannerError
@@ -132,7 +132,7 @@ def _cmd_evaluate(args) -> int:
     pol, m = _load_policy(args, m, "evaluating")
     clusters = None if args.clusters is None else parse_clusters(args.clusters)
     print(f"{evaluate(m, pol, method=args.method, clusters=clusters):.12g}")
-    how = plan(m, pol, args.method, clusters)  # the same plan evaluate used (kept per structure)
+    how = value_plan(m, pol, args.method, clusters)  # the same plan evaluate used (kept per structure)
     if not how.exact:
         clusters = how.sizes.get("clusters")
         over = f" over {clusters} clusters" if clusters else ""

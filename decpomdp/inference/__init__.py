@@ -5,7 +5,7 @@ from .bounds import Bounds, BoundsWarning, upper_bounds
 from .engines import DENSE_LIMIT, ENGINES, Engine, EngineError, EStep, GroupPlan
 from .evaluation import ValueFunction, evaluate, value_function
 from .policy_network import PolicyNetwork, compile_network
-from .plan import METHODS, CostWarning, EngineChoice, Plan, check_method, plan
+from .plan import EXACT_VALUE_LIMIT, EXACT_VALUE_WORK, METHODS, CostWarning, EngineChoice, Plan, check_method, plan, value_plan
 from .reference import flat_tables, reference_e_step, reference_local_e_step, reference_value
 from .scale import EvaluationError, RewardScale, reward_scale
 from .simulation import SimulationResult, simulate
@@ -33,6 +33,9 @@ __all__ = [
     "evaluate",
     "flat_tables",
     "plan",
+    "value_plan",
+    "EXACT_VALUE_LIMIT",
+    "EXACT_VALUE_WORK",
     "reference_e_step",
     "reference_local_e_step",
     "reference_value",

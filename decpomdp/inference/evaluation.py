@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..controllers import check_policy
 from ..models import check_model
 from .engines import ValueFunction
-from .plan import plan, table_plan
+from .plan import table_plan, value_plan
 from .scale import reward_scale
 
 __all__ = ["ValueFunction", "evaluate", "value_function"]
@@ -38,9 +38,12 @@ def value_function(model, policy, discount=None, method: str = "auto") -> ValueF
 
 
 def evaluate(model, policy, discount=None, method: str = "auto", clusters=None) -> float:
-    """Expected discounted reward ``V(b0)`` of a joint policy: exact, except where the plan
-    takes the factored engine (models whose exact joint is too large; ``plan(...).exact``
-    says which), whose value is an approximation (estimate it with :func:`simulate`).
+    """Expected discounted reward ``V(b0)`` of a joint policy: exact, except where the joint is
+    too large for every exact engine (more than
+    :data:`~decpomdp.inference.EXACT_VALUE_LIMIT` interface entries, or more than the
+    memory holds) and the factored engine's approximation is taken instead
+    (:func:`~decpomdp.inference.value_plan`'s ``exact`` says which; estimate it with
+    :func:`simulate`).
 
     Parameters
     ----------
@@ -49,7 +52,7 @@ def evaluate(model, policy, discount=None, method: str = "auto", clusters=None) 
     discount : float, optional
         Overrides the model's discount.
     method : str
-        ``"auto"`` (the plan's choice, see :func:`decpomdp.inference.plan`) or
+        ``"auto"`` (the value's plan, see :func:`~decpomdp.inference.value_plan`) or
         an engine name: ``"sparse"``, ``"decomposed"``, ``"dense"``, ``"series"``,
         ``"factored"``.
     clusters : optional
@@ -69,4 +72,4 @@ def evaluate(model, policy, discount=None, method: str = "auto", clusters=None) 
     """
     check_model(model, "evaluate")
     check_policy(policy, "evaluate")
-    return plan(model, policy, method, clusters).engine.value(policy, reward_scale(model, discount))
+    return value_plan(model, policy, method, clusters).engine.value(policy, reward_scale(model, discount))

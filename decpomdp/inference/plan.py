@@ -41,6 +41,17 @@ AUTO_ORDER = ("decomposed", "factored", "sparse", "dense", "series")
 METHODS = ("auto",) + AUTO_ORDER
 #: The automatic choice's order for a reward group's sub-model: a group is not decomposed again.
 GROUP_ORDER = tuple(name for name in AUTO_ORDER if name != "decomposed")
+#: The order in which :func:`value_plan` looks for an exact engine where the automatic choice is approximate.
+EXACT_ORDER = tuple(name for name in GROUP_ORDER if name != "factored")
+#: :func:`value_plan` computes a value exactly, where the automatic choice takes the approximate
+#: engine, up to this many interface entries (joint states x joint nodes); with
+#: :data:`EXACT_VALUE_WORK`, a size limit, not one on seconds, so that which values are exact
+#: does not depend on the machine.
+EXACT_VALUE_LIMIT = 2 ** 19
+#: :func:`value_plan`'s limit on the entries one application of the exact engine's operator touches
+#: (:meth:`~decpomdp.inference.Engine.value_work`; a Krylov solve applies it tens of times): one
+#: value then takes seconds, where the approximate engine is chosen for E-steps that would take minutes.
+EXACT_VALUE_WORK = 7 * 10 ** 7
 #: The automatic choice's order for :func:`~decpomdp.value_function`:
 #: the engines that give a value table over the whole interface.
 TABLE_ORDER = tuple(name for name in AUTO_ORDER if ENGINES[name].gives_value_table)
@@ -264,6 +275,33 @@ def plan(model, policy, method: str = "auto", clusters=None) -> Plan:
     return _plan(model, policy, method, _hashable(clusters))
 
 
+def value_plan(model, policy, method: str = "auto", clusters=None) -> Plan:
+    """The plan of one value of ``policy`` (:func:`~decpomdp.evaluate`'s and the values a solve
+    reports): :func:`plan`'s, except that where the automatic choice takes the approximate
+    (factored) engine and the interface has at most :data:`EXACT_VALUE_LIMIT` entries, the first
+    exact engine of :data:`EXACT_ORDER` that applies and fits (within :data:`EXACT_VALUE_WORK`)
+    computes it instead.  E-steps keep
+    :func:`plan`'s engine: they run every iteration, a value once.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m = dp.models.get("firefighting:3")
+    >>> pol = dp.random_policy(m, 10, seed=0)  # 81 states x 10 ** 3 joint nodes
+    >>> plan(m, pol).name, value_plan(m, pol).name, value_plan(m, pol).exact
+    ('factored', 'series', True)
+    """
+    chosen = plan(model, policy, method, clusters)
+    if method != "auto" or chosen.exact or chosen.interface > EXACT_VALUE_LIMIT:
+        return chosen
+    try:
+        exact = _plan(model, policy, "auto", None, EXACT_ORDER)
+    except EngineError:  # none fits the memory: the approximate value it is
+        return chosen
+    work = exact.engine.value_work()
+    return exact if exact.exact and (work is None or work <= EXACT_VALUE_WORK) else chosen
+
+
 def table_plan(model, policy, method: str = "auto") -> Plan:
     """The plan of an engine that gives a value table over the whole interface
     (``"auto"``: the first of :data:`TABLE_ORDER` that applies and is preferred).
@@ -312,20 +350,23 @@ class EngineChoice:
 
     method: str = "auto"
     clusters: object = None
+    #: Whether this choice is for reported values (:func:`value_plan`) rather than E-steps.
+    values: bool = False
 
     def __post_init__(self):
         check_method(self.method)
         object.__setattr__(self, "clusters", _hashable(self.clusters))
 
     def plan(self, model, policy) -> Plan:
-        """:func:`plan` of ``policy`` with this choice."""
-        return plan(model, policy, self.method, self.clusters)
+        """:func:`plan` of ``policy`` with this choice (:func:`value_plan` for reported values)."""
+        return (value_plan if self.values else plan)(model, policy, self.method, self.clusters)
 
     def value(self, model, policy, discount=None) -> float:
         """``V(b0)`` of ``policy`` by this choice's engine (exact unless it is the factored one)."""
         return self.plan(model, policy).engine.value(policy, reward_scale(model, discount))
 
     def reported(self) -> "EngineChoice":
-        """The choice of the values a solve reports: the automatic engine, with these clusters
-        where it takes the factored one (``decpomdp evaluate --clusters`` repeats them)."""
-        return EngineChoice("auto", self.clusters)
+        """The choice of the values a solve reports: :func:`decpomdp.evaluate`'s (:func:`value_plan`:
+        exact wherever an exact engine fits), with these clusters where it takes the factored one
+        (``decpomdp evaluate --clusters`` repeats them)."""
+        return EngineChoice("auto", self.clusters, values=True)

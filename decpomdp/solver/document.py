@@ -116,7 +116,7 @@ def result_document(result, model, spec=None, settings=None) -> dict:
         extra.update(nodes=settings.nodes if isinstance(settings.nodes, int) else list(settings.nodes),
                      seed=settings.seed)
         for summary, run in zip(extra["runs"], result.runs):
-            used = settings.engines.plan(model, run.policy)
+            used = settings.engines.reported().plan(model, run.policy)  # the engine of its reported value
             summary["values"] = "exact" if used.exact else "approximate"
     extra["interrupted"] = result.interrupted
     extra["sizes"] = controller_sizes(result.policy)  # reached: growth and periodic starts change them

@@ -194,6 +194,12 @@ class Engine:
         """The state of a new run (``None`` for stateless engines)."""
         return None
 
+    def value_work(self) -> int | None:
+        """Entries one application of the value's operator touches (a Krylov solve applies it tens
+        of times), for engines that apply it without a matrix; None for the others, whose memory
+        bound already keeps a value cheap."""
+        return None
+
     def e_step_seconds(self, gamma: float) -> float | None:
         """A lower bound on the seconds of one E-step at discount ``gamma``, from its planned
         contractions (:func:`work_seconds`); None: not estimated, for engines whose E-steps stay

@@ -157,6 +157,10 @@ class SeriesEngine(DenseEngine):
         states, nodes = interface_sizes(model, policy)
         return Assessment(True, True, f"{states * nodes:,} interface entries: propagation, no matrix")
 
+    def value_work(self) -> int:
+        """The compiled backup's entries (the Krylov solve's operator)."""
+        return self.network.backup.cost
+
     def _working_entries(self) -> int:
         net = self.network
         largest = max(net.backup.largest, net.forward.largest, self.counts.transition.largest)
