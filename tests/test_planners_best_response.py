@@ -121,3 +121,34 @@ def test_under_a_time_limit_em_leaves_the_responses_their_share():
     assert run.value > em[-1].value
     assert abs(run.value - dp.evaluate(m, run.policy)) < 1e-9
     assert context.clock.seconds() < 4.0 + 2.0
+
+
+def test_a_share_of_the_time_leaves_the_rest_to_the_restarts_after_it():
+    """With share 0.25 of 4 s the whole restart (EM's half of it, then the responses) ends near 1 s."""
+    from decpomdp.planners import Context
+    from decpomdp.planners.best_response import BestResponsePlanner
+    from decpomdp.runs import Clock
+
+    m = dp.models.get("firefighting:3")
+    context = Context(m, dp.Settings(nodes=2), 0, np.random.SeedSequence(0), clock=Clock.started(4.0))
+    run = BestResponsePlanner(grow=1, em_share=0.5, share=0.25)(context)
+    em = [h for h in run.history if h.phase == "em"]
+    assert em and em[-1].seconds < 0.5 + 0.5  # EM's half of the restart's second, one iteration late at most
+    assert run.history[-1].seconds < 1.0 + 1.0 and context.clock.seconds() < 2.5
+    assert not context.late() and run.stopped.value == "time_limit"  # its own share ended, not the solve's
+    with pytest.raises(ValueError, match="share must be a number in \\(0, 1\\], got 0"):
+        BestResponsePlanner(share=0)
+
+
+def test_the_n_agent_pipeline_leaves_the_periodic_start_its_time_where_mbdp_is_cheap():
+    """Fire fighting with 3 agents: restart 0 (EM's restart, responses) would take the whole limit;
+    it takes half, and the MBDP periodic start of restart 1 runs in the other half."""
+    from decpomdp.solver.schedules import FIRST_SHARE, Pipeline
+    m = dp.models.get("firefighting:3")
+    assert Pipeline().planner_for(m, dp.Settings(), 0)[1].share == FIRST_SHARE
+    assert Pipeline().planner_for(dp.models.get("firefighting:10"), dp.Settings(), 0)[1].share == 1.0
+    r = dp.solve(m, nodes=2, time_limit=6.0, episodes=0)
+    planners = [run.planner for run in r.runs]
+    assert planners[:2] == ["best-response", "periodic"], planners
+    assert r.runs[0].history[-1].seconds < FIRST_SHARE * 6.0 + 1.5
+    assert r.value >= r.runs[1].value

@@ -265,7 +265,9 @@ class BestResponsePlanner(ImprovePlanner):
     (:func:`alternate`): each agent's controller replaced by its best deterministic one against
     the others, by enumeration where its choices are few and by local search elsewhere, until no
     agent improves; then growth by up to ``grow`` nodes per agent (:func:`respond_run`).  Under a
-    time limit, EM's iterations stop at ``em_share`` of the time left (1: EM's run is plain EM's).
+    time limit, the restart takes at most ``share`` of the time left (1: all of it; less leaves
+    time to the restarts after it), and EM's iterations stop at ``em_share`` of that (1: EM's run
+    is plain EM's).
 
     Examples
     --------
@@ -277,7 +279,16 @@ class BestResponsePlanner(ImprovePlanner):
 
     grow: int = 0
     em_share: float = 1.0
+    share: float = 1.0
     name = "best-response"
+
+    def __post_init__(self):
+        for name in ("em_share", "share"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and 0.0 < value <= 1.0):
+                raise ValueError(f"best-response planner: {name} must be a number in (0, 1], got {value!r}")
+        if isinstance(self.grow, bool) or not isinstance(self.grow, int) or self.grow < 0:
+            raise ValueError(f"best-response planner: grow must be an integer >= 0, got {self.grow!r}")
 
     def describe(self, model, settings) -> str:
         text = super(ImprovePlanner, self).describe(model, settings) + \
@@ -285,6 +296,8 @@ class BestResponsePlanner(ImprovePlanner):
         if self.grow:
             text += f", growing each controller by up to {self.grow} node{'s' if self.grow != 1 else ''} where " \
                     "that helps"
+        if self.share < 1.0:
+            text += f" (under a time limit, in at most {self.share:.0%} of the time left)"
         return text
 
     def sizes_note(self, model, settings) -> str | None:
@@ -296,18 +309,24 @@ class BestResponsePlanner(ImprovePlanner):
 
     def __call__(self, context) -> RunResult:
         start = self.start(context)
-        em_context = context
-        if context.deadline is not None and self.em_share < 1.0:
-            # Under a time limit EM may take only its share of the time left: the responses follow.
-            now = time.perf_counter()
-            em_context = dataclasses.replace(
-                context, clock=Clock(context.clock.start, now + self.em_share * max(context.deadline - now, 0.0)))
+        # Under a time limit the restart takes its share of the time left, EM its share of that.
+        context = _shared(context, self.share)
+        em_context = _shared(context, self.em_share)
         run = em_run(em_context, start)
         if not run.interrupted and not context.late():
             run = respond_run(context, run, self.grow)
             if run.stopped == StopReason.TIME_LIMIT and not context.late():  # EM's share ended, not the solve
                 run = dataclasses.replace(run, stopped=StopReason.FINISHED)
         return _named(run, self.name)
+
+
+def _shared(context, share: float):
+    """``context`` with a deadline ``share`` of its time left from now (itself without a time limit
+    or with all of it)."""
+    if context.deadline is None or share >= 1.0:
+        return context
+    now = time.perf_counter()
+    return dataclasses.replace(context, clock=Clock(context.clock.start, now + share * max(context.deadline - now, 0.0)))
 
 
 def enumeration_size(model, sizes) -> int:

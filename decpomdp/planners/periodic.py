@@ -24,7 +24,7 @@ from ..inference import reward_scale
 from ..runs import Record, RunResult, StopReason
 from .em_starts import ImprovePlanner, em_run
 from .improve import improve_run
-from .mbdp import mbdp_search
+from .mbdp import MAX_AGENTS, mbdp_search
 from .registry import builtin
 
 #: EM (and the sweeps) run on a start whose joint interface, |S| x prod_i nodes_i (Moore view), is at
@@ -40,6 +40,27 @@ EPSILON = 0.05
 
 #: An MBDP start's width is cut to keep width ** agents at most this (joint trees per layer).
 MAX_JOINT_TREES = 100
+
+
+#: The MBDP search is counted cheap on models whose flat joint tables (|S|^2 |A| + |S| |A| |O| entries,
+#: joint actions and observations) have at most this many entries: seconds per search there.
+MBDP_ENTRIES = 5 * 10 ** 7
+
+
+def mbdp_fits(model) -> bool:
+    """Whether the periodic start's MBDP search is cheap on ``model`` (:data:`MBDP_ENTRIES`, at most
+    :data:`~decpomdp.planners.mbdp.MAX_AGENTS` agents): a size test, the same on every machine.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> mbdp_fits(dp.models.get("firefighting:4")), mbdp_fits(dp.models.get("firefighting:10"))
+    (True, False)
+    """
+    states = int(model.n_states)
+    actions = int(np.prod([a.action.size for a in model.agents]))
+    observations = int(np.prod([a.observation.size for a in model.agents]))
+    return model.n_agents <= MAX_AGENTS and states * actions * (states + observations) <= MBDP_ENTRIES
 
 
 def width_of(nodes) -> int:

@@ -16,7 +16,9 @@ on every model) by starts drawn from restart ``k``'s own seed
   ``algorithm="em"``) with rounding and sweeps; restart 0 is always this
   one (above two agents ``best-response``, the same EM run followed by
   alternating best responses and growth), so a solve never ends below plain
-  EM's first restart;
+  EM's first restart (under a time limit, on models where the MBDP search
+  is cheap, restart 0 takes at most half the time left, so that the
+  periodic start after it runs);
 * ``periodic`` (layers x width): MBDP periodic starts, EM and sweeps from them;
 * ``tied`` (above two agents, where some agents are interchangeable): the
   same with one controller shared by each class of interchangeable agents;
@@ -42,7 +44,7 @@ from ..models import interchangeable_agents
 from ..planners import (BestResponsePlanner, ImprovePlanner, LoopedTreesPlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner,
                         PlannerError, TiedPlanner, get_planner, planner_names)
 from ..planners.base import describe_planner, sizes_note
-from ..planners.periodic import CHEAP, interface_entries
+from ..planners.periodic import CHEAP, interface_entries, mbdp_fits
 from ..planners.registry import reserve
 
 _IMPROVE = ImprovePlanner()
@@ -53,6 +55,11 @@ GROWTH = 2
 #: Under a time limit, the share of the time left that their EM may take before the responses.
 EM_SHARE = 0.5
 _RESPOND = BestResponsePlanner(grow=GROWTH, em_share=EM_SHARE)
+#: Under a time limit, the share of the time left that restart 0 of the N-agent schedule may take
+#: where the MBDP search is cheap (:func:`~decpomdp.planners.periodic.mbdp_fits`): the periodic
+#: start after it, seconds there and often far better, must not wait for the deadline.
+FIRST_SHARE = 0.5
+_RESPOND_FIRST = BestResponsePlanner(grow=GROWTH, em_share=EM_SHARE, share=FIRST_SHARE)
 
 #: Two agents: restart k's planner.  Each start is there because it reaches a benchmark's best
 #: known value that the others miss (``python benchmarks/quality.py``, ``benchmarks/results/quality.md``);
@@ -65,6 +72,7 @@ SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0), MealyPlanner(1), PeriodicPlanner(5,
 #: of one node does not.  MBDP's joint trees (width ** agents) force narrow layers there.
 #: Where some agents are interchangeable, restart 2 ties their controllers (``tied``) and restart 4
 #: searches every looped tree they can share (``looped-trees``); elsewhere both are ``best-response``.
+#: Where the MBDP search is cheap, restart 0 takes at most :data:`FIRST_SHARE` of a time limit.
 SCHEDULE_MANY = (_RESPOND, PeriodicPlanner(3, 0), _TIED, OpenLoopPlanner(), _TREES, MealyPlanner(1),
                  _RESPOND, PeriodicPlanner(4, 0))
 
@@ -121,6 +129,8 @@ class Pipeline:
     def planner_for(self, model, settings, k: int) -> tuple:
         schedule = SCHEDULE if model.n_agents <= 2 else SCHEDULE_MANY
         planner = schedule[k % len(schedule)]
+        if k == 0 and planner is _RESPOND and mbdp_fits(model):
+            planner = _RESPOND_FIRST
         if isinstance(planner, (TiedPlanner, LoopedTreesPlanner)) and all(
                 len(c) == 1 for c in interchangeable_agents(model)):
             planner = _RESPOND  # nothing to tie
