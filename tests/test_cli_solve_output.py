@@ -43,8 +43,10 @@ def test_each_restart_names_its_planner_and_start(recycling):
     lines, doc = recycling
     starts = [STARTS.match(line).groups() for line in lines if STARTS.match(line)]
     assert starts == [
-        ("0", "improve", "EM from a random Moore controller of 2 nodes, then rounding and greedy sweeps"),
-        ("1", "periodic", "a periodic controller of 3 layers of 2 nodes from an MBDP search, then EM and greedy sweeps"),
+        ("0", "improve", "EM from a random Moore controller of 2 nodes, then rounding and greedy sweeps, growing "
+                         "each controller by up to 2 nodes where that helps"),
+        ("1", "periodic", "a periodic controller of 3 layers of 2 nodes from an MBDP search, then EM and greedy "
+                          "sweeps, growing each controller by up to 2 nodes where that helps"),
         ("2", "mealy", "EM from a random Mealy controller of 1 node"),
     ]
     assert [s[1] for s in starts] == [r["planner"] for r in doc["restarts"]]
@@ -108,7 +110,8 @@ def test_a_periodic_best_says_layers_times_width(capsys):
                                "--progress", "lines", "--every", "0"], capsys)
     assert code == 0
     assert "  its controllers: periodic Moore (3 layers x 3) controllers, 9 nodes each; not the 3 nodes asked: a " \
-           "periodic controller has layers x width nodes, here 3 x 3 = 9 (the width is the nodes asked)" in lines
+           "periodic controller has layers x width nodes, here 3 x 3 = 9 (the width is the nodes asked); this start " \
+           "grows each controller by up to 2 nodes beyond the nodes asked where that raises the value" in lines
 
 
 @pytest.mark.slow

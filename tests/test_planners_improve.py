@@ -96,6 +96,38 @@ def test_the_improve_algorithm_returns_at_least_em_and_says_what_ran():
         assert all(y >= x - 1e-12 for x, y in zip(L, L[1:]))
 
 
+def test_growth_begins_where_the_sweeps_stall_and_only_raises_the_value():
+    """Meeting on a grid from 2 nodes: the improve restart with growth is the plain one (the same
+    EM, rounding and sweeps, record for record) until its first growth, then rises, with at most
+    2 nodes more per controller, to a value decpomdp evaluate repeats."""
+    from decpomdp.planners import ImprovePlanner
+    m = dp.models.get("meeting")
+    settings = dp.Settings(nodes=2, max_iter=60)
+
+    def run(planner):
+        return planner(Context(m, settings, 0, np.random.SeedSequence(0), name="improve"))
+
+    plain, grown_run = run(ImprovePlanner()), run(ImprovePlanner(grow=2))
+    phases = [h.phase for h in grown_run.history]
+    first = phases.index("grow")
+    assert [(h.phase, h.value) for h in grown_run.history[:first]] == [(h.phase, h.value) for h in plain.history]
+    assert grown_run.value > plain.value + 0.1
+    assert all(2 <= c.size <= 4 for c in grown_run.policy.controllers) and max(
+        c.size for c in grown_run.policy.controllers) > 2
+    assert grown_run.value == pytest.approx(dp.evaluate(m, grown_run.policy), abs=1e-12)
+    assert [h.value for h in grown_run.history[first:]] == sorted(h.value for h in grown_run.history[first:])
+    with pytest.raises(ValueError, match="improve planner: grow must be an integer >= 0, got -1"):
+        ImprovePlanner(grow=-1)
+
+
+def test_every_pipeline_restart_with_untied_moore_controllers_grows():
+    from decpomdp.planners import MealyPlanner, OpenLoopPlanner, LoopedTreesPlanner, TiedPlanner
+    from decpomdp.solver.schedules import FALLBACK, GROWTH, SCHEDULE, SCHEDULE_MANY
+    for planner in SCHEDULE + SCHEDULE_MANY + (FALLBACK,):
+        if not isinstance(planner, (MealyPlanner, OpenLoopPlanner, LoopedTreesPlanner, TiedPlanner)):
+            assert planner.grow == GROWTH, planner
+
+
 @pytest.mark.slow
 def test_the_time_limit_stops_the_solve_with_the_best_policy(tmp_path, capsys):
     out = tmp_path / "best.json"

@@ -38,7 +38,10 @@ def test_an_old_checkpoint_resumes_to_the_uninterrupted_solve(name, tmp_path):
     assert saved.partial and not saved.complete  # cut inside a restart's EM
     again = dp.solver.resume(m, path)
     full = dp.solve(m, **CASES[name])
-    assert [_rows(r) for r in again.runs] == [_rows(r) for r in full.runs]
-    assert [r.value for r in again.runs] == [r.value for r in full.runs]
-    assert [r.stopped for r in again.runs] == [r.stopped for r in full.runs]
-    assert again.value == full.value == pytest.approx(dp.evaluate(m, again.policy), abs=1e-12)
+    # The restarts the checkpoint had finished are kept as they were (the pipeline has changed
+    # since: its restarts now grow their controllers); the others run as an uninterrupted solve's.
+    expected = [saved.finished[k] if k in saved.finished else run for k, run in enumerate(full.runs)]
+    assert [_rows(r) for r in again.runs] == [_rows(r) for r in expected]
+    assert [r.value for r in again.runs] == [r.value for r in expected]
+    assert [r.stopped for r in again.runs] == [r.stopped for r in expected]
+    assert again.value == max(r.value for r in expected) == pytest.approx(dp.evaluate(m, again.policy), abs=1e-12)

@@ -297,7 +297,7 @@ def test_the_periodic_start_keeps_the_mbdp_controller_when_em_from_it_ends_lower
                          stopped="max_iter")
 
     monkeypatch.setattr(periodic_module, "em_run", em_ending_lower)
-    monkeypatch.setattr(periodic_module, "improve_run", lambda context, run: run)
+    monkeypatch.setattr(periodic_module, "improve_run", lambda context, run, grow=0: run)
     r = run_restart(m, 1, None, Settings())  # the pipeline's restart 1: periodic 3 x 3
     search = mbdp_search(m, 3, 3, seed=np.random.default_rng(dp.solver.restart_seed(0, 1)), rounds=4)
     assert search.value > worse_value + 1

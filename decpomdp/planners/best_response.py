@@ -29,7 +29,7 @@ import numpy as np
 from ..controllers import FSC
 from ..inference.plan import EngineChoice
 from ..runs import Clock, RunResult, StopReason
-from .em_starts import ImprovePlanner, _named, em_run
+from .em_starts import ImprovePlanner, _named, em_run, growth_text
 from .improve import GAIN_TOL, Grower, Improver, _counts, _Recorder, continued, growth_rounds, polished
 from .registry import builtin
 
@@ -277,35 +277,23 @@ class BestResponsePlanner(ImprovePlanner):
     ('best-response', True)
     """
 
-    grow: int = 0
     em_share: float = 1.0
     share: float = 1.0
     name = "best-response"
 
     def __post_init__(self):
+        super().__post_init__()
         for name in ("em_share", "share"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool) and 0.0 < value <= 1.0):
                 raise ValueError(f"best-response planner: {name} must be a number in (0, 1], got {value!r}")
-        if isinstance(self.grow, bool) or not isinstance(self.grow, int) or self.grow < 0:
-            raise ValueError(f"best-response planner: grow must be an integer >= 0, got {self.grow!r}")
 
     def describe(self, model, settings) -> str:
         text = super(ImprovePlanner, self).describe(model, settings) + \
-            ", then rounding and alternating best responses of the agents"
-        if self.grow:
-            text += f", growing each controller by up to {self.grow} node{'s' if self.grow != 1 else ''} where " \
-                    "that helps"
+            ", then rounding and alternating best responses of the agents" + growth_text(self.grow)
         if self.share < 1.0:
             text += f" (under a time limit, in at most {self.share:.0%} of the time left)"
         return text
-
-    def sizes_note(self, model, settings) -> str | None:
-        """Why its controllers may be larger than ``Settings.nodes``."""
-        if not self.grow:
-            return None
-        return f"this start grows each controller by up to {self.grow} nodes beyond the nodes asked where that " \
-               "raises the value"
 
     def __call__(self, context) -> RunResult:
         start = self.start(context)

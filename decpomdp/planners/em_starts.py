@@ -37,6 +37,27 @@ def _named(run: RunResult, name: str) -> RunResult:
     return run
 
 
+def check_growth(grow, planner: str) -> int:
+    """``grow`` if it is an integer >= 0 (the nodes a planner may add per controller), else a ValueError."""
+    if isinstance(grow, bool) or not isinstance(grow, int) or grow < 0:
+        raise ValueError(f"{planner} planner: grow must be an integer >= 0, got {grow!r}")
+    return grow
+
+
+def growth_text(grow: int) -> str:
+    """The words a planner's description ends with where it grows its controllers by ``grow`` nodes."""
+    if not grow:
+        return ""
+    return f", growing each controller by up to {grow} node{'s' if grow != 1 else ''} where that helps"
+
+
+def growth_note(grow: int) -> str | None:
+    """Why a planner's controllers may be larger than the nodes asked (None where it does not grow them)."""
+    if not grow:
+        return None
+    return f"this start grows each controller by up to {grow} nodes beyond the nodes asked where that raises the value"
+
+
 @builtin("em")
 @dataclass(frozen=True)
 class EMPlanner:
@@ -69,7 +90,9 @@ class EMPlanner:
 @dataclass(frozen=True)
 class ImprovePlanner(EMPlanner):
     """:class:`EMPlanner`'s run, then rounding and improvement sweeps
-    (:func:`~decpomdp.planners.improve.improve_run`), never to a lower value.
+    (:func:`~decpomdp.planners.improve.improve_run`), never to a lower value; with ``grow > 0``,
+    then growth of each controller by up to ``grow`` nodes where that raises the value, with sweeps
+    after each growth.
 
     Examples
     --------
@@ -79,15 +102,23 @@ class ImprovePlanner(EMPlanner):
     ('improve', True)
     """
 
+    grow: int = 0
     name = "improve"
 
+    def __post_init__(self):
+        check_growth(self.grow, self.name)
+
     def describe(self, model, settings) -> str:
-        return super().describe(model, settings) + ", then rounding and greedy sweeps"
+        return super().describe(model, settings) + ", then rounding and greedy sweeps" + growth_text(self.grow)
+
+    def sizes_note(self, model, settings) -> str | None:
+        """Why its controllers may be larger than ``Settings.nodes``."""
+        return growth_note(self.grow)
 
     def __call__(self, context) -> RunResult:
         run = em_run(context, self.start(context))
         if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
-            run = improve_run(context, run)
+            run = improve_run(context, run, self.grow)
         return _named(run, self.name)
 
 

@@ -254,9 +254,11 @@ class _Recorder:
         self.context.report(r, policy)
 
 
-def improve_run(context, run: RunResult) -> RunResult:
+def improve_run(context, run: RunResult, grow: int = 0) -> RunResult:
     """``run`` continued by rounding (phase ``"polish"``) and improvement sweeps (``"sweep"``),
-    each accepted change a record reported through ``context``; never worse than ``run``.
+    then, where ``grow > 0`` and the sweeps stall, rounds of growth (``"grow"``: each Moore FSC up
+    to ``grow`` nodes more, a node kept only where the value rises) with sweeps after each; every
+    accepted change a record reported through ``context``; never worse than ``run``.
 
     Examples
     --------
@@ -269,7 +271,7 @@ def improve_run(context, run: RunResult) -> RunResult:
     >>> r.value >= r.history[0].value, {h.phase for h in r.history} <= {"em", "polish", "sweep"}
     (True, True)
     """
-    improver = Improver(context.model, context.discount, context.engines, clock=context.clock)
+    improver = Grower(context.model, context.discount, context.engines, clock=context.clock)
     record = _Recorder(context, run.history, *_counts(run), improver)
 
     policy, value = polished(run, improver, record)
@@ -280,9 +282,16 @@ def improve_run(context, run: RunResult) -> RunResult:
         late[0] = context.late()
         return late[0]
 
+    def sweep(p, v):
+        return improver.sweep(p, v, callback=on_change)[:2]
+
     if not context.late():
-        policy, value, _ = improver.sweep(policy, value, callback=on_change)
+        policy, value = sweep(policy, value)
         late[0] = late[0] or context.late()
+    if grow and not late[0]:
+        policy, value = growth_rounds(improver, policy, value, [c.size + grow for c in policy.controllers], record,
+                                      sweep)
+        late[0] = context.late()
     return continued(context, run, policy, record, late[0])
 
 

@@ -22,7 +22,7 @@ import numpy as np
 from ..controllers import FSC, JointPolicy, Mealy, periodic_fsc, periodic_from_choices
 from ..inference import reward_scale
 from ..runs import Record, RunResult, StopReason
-from .em_starts import ImprovePlanner, em_run
+from .em_starts import ImprovePlanner, check_growth, em_run, growth_note, growth_text
 from .improve import improve_run
 from .mbdp import MAX_AGENTS, mbdp_search
 from .registry import builtin
@@ -109,7 +109,11 @@ class PeriodicPlanner:
     layers: int = 3
     extra: int = 0
     start: str = "mbdp"
+    grow: int = 0
     name = "periodic"
+
+    def __post_init__(self):
+        check_growth(self.grow, self.name)
 
     def width(self, context) -> int:
         return self.width_for(context.model, context.settings)
@@ -125,15 +129,17 @@ class PeriodicPlanner:
     def describe(self, model, settings) -> str:
         """What a restart of this planner starts from and does (the solve's restart lines)."""
         return (f"a periodic controller of {self.layers} layers of {self.width_for(model, settings)} nodes from an "
-                "MBDP search, then EM and greedy sweeps")
+                "MBDP search, then EM and greedy sweeps" + growth_text(self.grow))
 
     def sizes_note(self, model, settings) -> str | None:
         """Why its controllers' sizes are not ``Settings.nodes``."""
         width = self.width_for(model, settings)
-        return (f"a periodic controller has layers x width nodes, here {self.layers} x {width} = "
+        text = (f"a periodic controller has layers x width nodes, here {self.layers} x {width} = "
                 f"{self.layers * width}" + (f" (the width is the nodes asked{' + ' + str(self.extra) if self.extra else ''}"
                                              + (", narrowed for the number of agents" if
                                                 width < width_of(settings.nodes) + self.extra else "") + ")"))
+        grown = growth_note(self.grow)
+        return text if grown is None else f"{text}; {grown}"
 
     def __call__(self, context) -> RunResult:
         model = context.model
@@ -144,7 +150,7 @@ class PeriodicPlanner:
             search = mbdp_search(model, self.layers, width, seed=context.rng, discount=context.discount,
                                  rounds=PERIODIC_ROUNDS, clock=context.clock)
         except ValueError:  # the flat joint tables do not fit (ResourceError) or too many agents
-            return ImprovePlanner()(context.fresh())
+            return ImprovePlanner(grow=self.grow)(context.fresh())
         scale = reward_scale(model, context.discount)
         if interface_entries(model, moore_sizes(search.policy)) > CHEAP or context.late():
             return self._as_found(context, search, scale)
@@ -159,7 +165,7 @@ class PeriodicPlanner:
                           lambda record, policy: context.callback(record.renumbered(record.iteration + 1), policy))
         run = em_run(after, start)
         if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
-            run = improve_run(after, run)
+            run = improve_run(after, run, self.grow)
         history = [first] + [r.renumbered(1 + i) for i, r in enumerate(run.history)]
         # The better of the two, also when EM was cut (its best so far may lie below the start it
         # came from); a resume continues EM from its state either way.
@@ -175,14 +181,14 @@ class PeriodicPlanner:
         model = context.model
         nodes = self.layers * width
         if interface_entries(model, [nodes] * model.n_agents) > CHEAP:
-            return ImprovePlanner()(context.fresh())
+            return ImprovePlanner(grow=self.grow)(context.fresh())
         start = None
         if context.state is None:
             start = JointPolicy([periodic_fsc(self.layers, width, a.action.size, a.observation.size, context.rng)
                                  for a in model.agents])
         run = em_run(context, start)
         if not run.interrupted and run.stopped != StopReason.TIME_LIMIT:
-            run = improve_run(context, run)
+            run = improve_run(context, run, self.grow)
         run.planner = self.name
         return run
 

@@ -13,13 +13,13 @@ on every model) by starts drawn from restart ``k``'s own seed
 (:func:`redrawn`):
 
 * ``improve``: EM's restart ``k`` (the same random Moore FSC as
-  ``algorithm="em"``) with rounding and sweeps; restart 0 is always this
+  ``algorithm="em"``) with rounding, sweeps and growth; restart 0 is always this
   one (above two agents ``best-response``, the same EM run followed by
   alternating best responses and growth), so a solve never ends below plain
   EM's first restart (under a time limit, on models where the MBDP search
   is cheap, restart 0 takes at most half the time left, so that the
   periodic start after it runs);
-* ``periodic`` (layers x width): MBDP periodic starts, EM and sweeps from them;
+* ``periodic`` (layers x width): MBDP periodic starts, EM, sweeps and growth from them;
 * ``tied`` (above two agents, where some agents are interchangeable): the
   same with one controller shared by each class of interchangeable agents;
 * ``looped-trees`` (the same models): every policy tree of the largest
@@ -28,6 +28,11 @@ on every model) by starts drawn from restart ``k``'s own seed
 * ``mealy``: EM from a random 1-node Mealy controller, or, where its EM is
   not cheap, the periodic start :data:`FALLBACK`;
 * ``open-loop``: the best one-node policy, swept and grown.
+
+Growth (:data:`GROWTH` nodes at most per controller, each kept only where the
+value rises, sweeps or best responses after each) follows wherever the
+controllers are untied Moore FSCs: every restart but the Mealy, tied and
+looped-tree ones.
 
 A schedule is any object with ``planner_for(model, settings, k) -> (name,
 planner)``; the solver asks it once per restart and runs what it names the
@@ -47,11 +52,12 @@ from ..planners.base import describe_planner, sizes_note
 from ..planners.periodic import CHEAP, interface_entries, mbdp_fits
 from ..planners.registry import reserve
 
-_IMPROVE = ImprovePlanner()
+#: Nodes every restart of the pipeline may add to each controller once its sweeps or best responses
+#: stall (where the controllers are untied Moore FSCs: the Mealy, tied and looped-tree starts keep their sizes).
+GROWTH = 2
+_IMPROVE = ImprovePlanner(grow=GROWTH)
 _TIED = TiedPlanner()
 _TREES = LoopedTreesPlanner()
-#: Nodes the N-agent schedule's best-response restarts may add to each controller.
-GROWTH = 2
 #: Under a time limit, the share of the time left that their EM may take before the responses.
 EM_SHARE = 0.5
 _RESPOND = BestResponsePlanner(grow=GROWTH, em_share=EM_SHARE)
@@ -64,8 +70,9 @@ _RESPOND_FIRST = BestResponsePlanner(grow=GROWTH, em_share=EM_SHARE, share=FIRST
 #: Two agents: restart k's planner.  Each start is there because it reaches a benchmark's best
 #: known value that the others miss (``python benchmarks/quality.py``, ``benchmarks/results/quality.md``);
 #: restart 0 is EM's restart 0 with its sweeps, so that one restart is never below plain EM.
-SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0), MealyPlanner(1), PeriodicPlanner(5, 0), PeriodicPlanner(3, 2),
-            OpenLoopPlanner(), PeriodicPlanner(4, 0), PeriodicPlanner(3, 1))
+SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0, grow=GROWTH), MealyPlanner(1), PeriodicPlanner(5, 0, grow=GROWTH),
+            PeriodicPlanner(3, 2, grow=GROWTH), OpenLoopPlanner(), PeriodicPlanner(4, 0, grow=GROWTH),
+            PeriodicPlanner(3, 1, grow=GROWTH))
 
 #: More than two agents: restarts 0 and 6 are EM's followed by alternating best responses and
 #: growth (``best-response``): the sweeps' one-step gains stall there where trying every choice
@@ -73,11 +80,11 @@ SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0), MealyPlanner(1), PeriodicPlanner(5,
 #: Where some agents are interchangeable, restart 2 ties their controllers (``tied``) and restart 4
 #: searches every looped tree they can share (``looped-trees``); elsewhere both are ``best-response``.
 #: Where the MBDP search is cheap, restart 0 takes at most :data:`FIRST_SHARE` of a time limit.
-SCHEDULE_MANY = (_RESPOND, PeriodicPlanner(3, 0), _TIED, OpenLoopPlanner(), _TREES, MealyPlanner(1),
-                 _RESPOND, PeriodicPlanner(4, 0))
+SCHEDULE_MANY = (_RESPOND, PeriodicPlanner(3, 0, grow=GROWTH), _TIED, OpenLoopPlanner(), _TREES, MealyPlanner(1),
+                 _RESPOND, PeriodicPlanner(4, 0, grow=GROWTH))
 
 #: A Mealy start whose EM is not cheap is replaced by this periodic start.
-FALLBACK = PeriodicPlanner(4, 1)
+FALLBACK = PeriodicPlanner(4, 1, grow=GROWTH)
 
 
 @dataclass(frozen=True)
@@ -100,7 +107,7 @@ def redrawn(planner):
     Examples
     --------
     >>> redrawn(PeriodicPlanner(3, 1)), redrawn(OpenLoopPlanner()).name, redrawn(LoopedTreesPlanner()).name
-    (PeriodicPlanner(layers=3, extra=1, start='random'), 'improve', 'tied')
+    (PeriodicPlanner(layers=3, extra=1, start='random', grow=0), 'improve', 'tied')
     """
     if isinstance(planner, PeriodicPlanner):
         return dataclasses.replace(planner, start="random")
@@ -121,7 +128,7 @@ class Pipeline:
     >>> [Pipeline().planner_for(m, s, k)[0] for k in range(4)]
     ['improve', 'periodic', 'mealy', 'periodic']
     >>> Pipeline().planner_for(m, s, 9)[1]  # restart 1's start, drawn from restart 9's seed
-    PeriodicPlanner(layers=3, extra=0, start='random')
+    PeriodicPlanner(layers=3, extra=0, start='random', grow=2)
     """
 
     name = "pipeline"
@@ -180,7 +187,7 @@ def describe_restart(model, settings, k: int, ran: str | None = None) -> Restart
     >>> import decpomdp as dp
     >>> m, s = dp.models.dectiger(), dp.Settings(nodes=2)
     >>> [describe_restart(m, s, k).text for k in (0, 2)]
-    ['EM from a random Moore controller of 2 nodes, then rounding and greedy sweeps', 'EM from a random Mealy controller of 1 node']
+    ['EM from a random Moore controller of 2 nodes, then rounding and greedy sweeps, growing each controller by up to 2 nodes where that helps', 'EM from a random Mealy controller of 1 node']
     """
     name, planner = schedule_for(settings.algorithm).planner_for(model, settings, k)
     if ran is not None and ran != name:
