@@ -13,6 +13,9 @@ same way.  Built in:
   interchangeable agents, looped back to its root and evaluated exactly;
 * ``periodic`` (:mod:`.periodic`): an MBDP search (:mod:`.mbdp`) into a
   periodic controller, with EM and sweeps from it;
+* ``point-periodic`` (:mod:`.point_periodic`): a periodic controller by point-based backups of
+  one agent's layer at a time, against belief points over (state, the other agents' nodes), so
+  its width is not cut by ``width ** agents`` joint trees;
 * ``open-loop`` (:mod:`.open_loop`): the best one-node policy, swept and grown;
 * ``baseline`` (:mod:`.baselines`): a family's hand-written policy.
 
@@ -30,6 +33,7 @@ from .improve import GAIN_TOL, Grower, Improver, grow_run, grown, improve_run, r
 from .mbdp import MbdpResult, TreeLayer, mbdp_search, mbdp_start
 from .open_loop import OpenLoopPlanner, best_open_loop, best_open_loop_by_groups, max_sum, one_node_policy
 from .periodic import PeriodicPlanner
+from .point_periodic import PointPeriodicPlanner, PointPeriodicResult, point_periodic_search
 from .registry import ENTRY_POINT_GROUP, get_planner, planner_names, register_planner, unregister_planner
 
 __all__ = [
@@ -46,6 +50,8 @@ __all__ = [
     "MealyPlanner",
     "OpenLoopPlanner",
     "PeriodicPlanner",
+    "PointPeriodicPlanner",
+    "PointPeriodicResult",
     "PlannerError",
     "Response",
     "TiedPlanner",
@@ -67,6 +73,7 @@ __all__ = [
     "best_open_loop",
     "best_open_loop_by_groups",
     "planner_names",
+    "point_periodic_search",
     "recycling_team_baseline",
     "register_planner",
     "respond_run",

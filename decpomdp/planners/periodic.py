@@ -153,7 +153,7 @@ class PeriodicPlanner:
             return ImprovePlanner(grow=self.grow)(context.fresh())
         scale = reward_scale(model, context.discount)
         if interface_entries(model, moore_sizes(search.policy)) > CHEAP or context.late():
-            return self._as_found(context, search, scale)
+            return as_found(context, search, scale, self.name, "mbdp")
         first = Record(0, scale.likelihood(search.value), search.value, context.clock.seconds(), 0, 0, "mbdp")
         context.report(first, search.policy)
         start = None
@@ -192,13 +192,15 @@ class PeriodicPlanner:
         run.planner = self.name
         return run
 
-    def _as_found(self, context, search, scale) -> RunResult:
-        """The MBDP controller as the result: its value the search's periodic evaluation (iterated to
-        :data:`~decpomdp.planners.mbdp.EVALUATION_TOL`), or evaluate's where that is approximate."""
-        policy, value = search.policy, search.value
-        if not context.engines.reported().plan(context.model, policy).exact:
-            value = context.reported_value(policy)
-        record = Record(0, scale.likelihood(value), value, context.clock.seconds(), 0, 0, "mbdp")
-        context.report(record, policy)
-        return RunResult(policy=policy, value=value, likelihood=record.likelihood, history=[record],
-                         stopped=StopReason.FINISHED, seed=context.seed, restart=context.restart, planner=self.name)
+
+def as_found(context, search, scale, name: str, phase: str) -> RunResult:
+    """A search's controller as a restart's result (one record of ``phase``): its value the search's
+    periodic evaluation (iterated to :data:`~decpomdp.planners.mbdp.EVALUATION_TOL`), or evaluate's
+    where that is approximate."""
+    policy, value = search.policy, search.value
+    if not context.engines.reported().plan(context.model, policy).exact:
+        value = context.reported_value(policy)
+    record = Record(0, scale.likelihood(value), value, context.clock.seconds(), 0, 0, phase)
+    context.report(record, policy)
+    return RunResult(policy=policy, value=value, likelihood=record.likelihood, history=[record],
+                     stopped=StopReason.FINISHED, seed=context.seed, restart=context.restart, planner=name)

@@ -20,6 +20,9 @@ on every model) by starts drawn from restart ``k``'s own seed
   is cheap, restart 0 takes at most half the time left, so that the
   periodic start after it runs);
 * ``periodic`` (layers x width): MBDP periodic starts, EM, sweeps and growth from them;
+* ``point-periodic`` (above two agents, restart 7): a periodic controller one node wider than
+  asked, by point-based backups of one agent's layer at a time (not narrowed by
+  ``width ** agents`` joint trees as MBDP's);
 * ``tied`` (above two agents, where some agents are interchangeable): the
   same with one controller shared by each class of interchangeable agents;
 * ``looped-trees`` (the same models): every policy tree of the largest
@@ -47,6 +50,7 @@ from dataclasses import dataclass
 from ..em.options import SettingsError
 from ..models import interchangeable_agents
 from ..planners import (BestResponsePlanner, ImprovePlanner, LoopedTreesPlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner,
+                        PointPeriodicPlanner,
                         PlannerError, TiedPlanner, get_planner, planner_names)
 from ..planners.base import describe_planner, sizes_note
 from ..planners.periodic import CHEAP, interface_entries, mbdp_fits
@@ -80,8 +84,10 @@ SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0, grow=GROWTH), MealyPlanner(1), Perio
 #: Where some agents are interchangeable, restart 2 ties their controllers (``tied``) and restart 4
 #: searches every looped tree they can share (``looped-trees``); elsewhere both are ``best-response``.
 #: Where the MBDP search is cheap, restart 0 takes at most :data:`FIRST_SHARE` of a time limit.
+#: Restart 7 is ``point-periodic``: layers one node wider than asked, by one agent's backups at a
+#: time, where MBDP's joint trees would narrow them.
 SCHEDULE_MANY = (_RESPOND, PeriodicPlanner(3, 0, grow=GROWTH), _TIED, OpenLoopPlanner(), _TREES, MealyPlanner(1),
-                 _RESPOND, PeriodicPlanner(4, 0, grow=GROWTH))
+                 _RESPOND, PointPeriodicPlanner(3, 1, grow=GROWTH))
 
 #: A Mealy start whose EM is not cheap is replaced by this periodic start.
 FALLBACK = PeriodicPlanner(4, 1, grow=GROWTH)
@@ -101,7 +107,8 @@ class Every:
 def redrawn(planner):
     """The planner of a later round of the pipeline in place of ``planner``: a periodic start from a
     random periodic controller instead of the MBDP search, EM with sweeps from a random Moore FSC
-    instead of the open-loop start, tied EM instead of the (exhaustive, seedless) looped trees;
+    instead of the open-loop start (and of the point-based periodic search, whose MBDP start may not
+    depend on the seed), tied EM instead of the (exhaustive, seedless) looped trees;
     the others (random starts already) as they are.
 
     Examples
@@ -111,6 +118,8 @@ def redrawn(planner):
     """
     if isinstance(planner, PeriodicPlanner):
         return dataclasses.replace(planner, start="random")
+    if isinstance(planner, PointPeriodicPlanner):
+        return PeriodicPlanner(planner.layers, planner.extra, start="random", grow=planner.grow)
     if isinstance(planner, OpenLoopPlanner):
         return _IMPROVE
     if isinstance(planner, LoopedTreesPlanner):
