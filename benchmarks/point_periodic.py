@@ -41,8 +41,10 @@ NODES = 3
 
 
 def load(source):
+    """The model, at discount 0.9 where its file says 1 (no infinite-horizon value), as quality.py."""
     warnings.simplefilter("ignore")
-    return dp.models.load(source) if not isinstance(source, str) else dp.models.get(source)
+    model = dp.models.load(source) if not isinstance(source, str) else dp.models.get(source)
+    return model.with_discount(0.9) if model.discount >= 1.0 else model
 
 
 def capped(width: int, agents: int) -> int:
