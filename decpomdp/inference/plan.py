@@ -279,7 +279,7 @@ def value_plan(model, policy, method: str = "auto", clusters=None) -> Plan:
     """The plan of one value of ``policy`` (:func:`~decpomdp.evaluate`'s and the values a solve
     reports): :func:`plan`'s, except that where the automatic choice takes the approximate
     (factored) engine and the interface has at most :data:`EXACT_VALUE_LIMIT` entries, the first
-    exact engine of :data:`EXACT_ORDER` that applies and fits (within :data:`EXACT_VALUE_WORK`)
+    exact engine (sparse, dense, series, in that order) that applies and fits (within :data:`EXACT_VALUE_WORK`)
     computes it instead.  E-steps keep
     :func:`plan`'s engine: they run every iteration, a value once.
 

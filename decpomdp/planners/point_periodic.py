@@ -370,7 +370,7 @@ class PointPeriodicPlanner:
     """A periodic controller of ``layers`` layers of ``W + extra`` nodes (``W`` the largest of
     ``Settings.nodes``) by point-based backups of one agent's layer at a time
     (:func:`~decpomdp.planners.point_periodic_search`): not narrowed for the number
-    of agents as the MBDP start is, only where its joint tables would pass :data:`POINT_ENTRIES`.
+    of agents as the MBDP start is, only where its joint tables would pass ``POINT_ENTRIES``.
     The controller is the result (deterministic, evaluated exactly by its layers); a model whose
     flat joint tables do not fit gets the ``improve`` planner instead (growing by ``grow`` nodes).
 
@@ -391,7 +391,7 @@ class PointPeriodicPlanner:
         check_growth(self.grow, self.name)
 
     def width_for(self, model, settings) -> int:
-        """``W + extra``, narrower where the joint tables would pass :data:`POINT_ENTRIES`."""
+        """``W + extra``, narrower where the joint tables would pass ``POINT_ENTRIES``."""
         width = width_of(settings.nodes) + self.extra
         states = int(model.n_states)
         while width > 1 and width ** model.n_agents * states * (states + 1) > POINT_ENTRIES:
