@@ -36,16 +36,14 @@ import numpy as np
 
 from ..controllers import JointPolicy, periodic_from_choices
 from ..files import check_memory
-from ..inference.scale import discount_of
-from .mbdp import _Flat, _Gathered, _Periodic, _start, mbdp_search
 from ..inference import reward_scale
+from ..inference.scale import discount_of
 from ..runs import RunResult
 from .em_starts import ImprovePlanner, check_growth
+from .improve import GAIN_TOL  # a change is kept where it raises the exact value by more than this
+from .mbdp import _Flat, _Gathered, _Periodic, _start, mbdp_search
 from .periodic import MAX_JOINT_TREES, as_found, mbdp_fits, width_of
 from .registry import builtin
-
-#: A change is kept where it raises the exact value by more than this (relative).
-GAIN_TOL = 1e-10
 
 #: Rounds over every layer and agent at most (a round that raises nothing ends the search).
 DEFAULT_ROUNDS = 10
