@@ -244,12 +244,11 @@ def _select(values: np.ndarray, mass: np.ndarray, width: int) -> list:
     return chosen
 
 
-def _improve_layer(flat, acts, succ, V, start, agent: int, m: int, width: int):
+def _improve_layer(flat, acts, succ, layers, V, start, agent: int, m: int, width: int):
     """Agent ``agent``'s layer ``m`` rebuilt from its edges' beliefs and layer ``m - 1``'s edges
-    redirected (see the module notes): new ``(acts, succ)`` lists, or None where nothing changes."""
+    redirected (see the module notes), ``layers`` the current controller's gathered tables: new
+    ``(acts, succ)`` lists."""
     M = len(acts)
-    widths = [len(a) for a in acts[0]]
-    layers = [_Gathered(flat, acts[k], succ[k], widths) for k in range(M)]
     D = occupancies(flat, layers, start)
     edges, mass, beliefs = edge_beliefs(flat, layers, D, agent, m, start)
     live = mass > 1e-14 * max(float(mass.max()), 1e-300)
@@ -329,7 +328,8 @@ def point_periodic_search(model, layers: int, width: int, *, rounds: int = DEFAU
     acts = [list(layer.actions) for layer in search.layers]
     succ = [list(layer.successors) for layer in search.layers]
     acts, succ = _widened(acts, succ, width)
-    V = _Periodic(flat, acts, succ).values()
+    periodic = _Periodic(flat, acts, succ)
+    V = periodic.values()
     start, value = _start(flat, V[0])
     start_value = value
     history = [value]
@@ -339,11 +339,13 @@ def point_periodic_search(model, layers: int, width: int, *, rounds: int = DEFAU
             for agent in range(n):
                 if clock is not None and clock.late():
                     break
-                new_acts, new_succ = _improve_layer(flat, acts, succ, V, start, agent, m, width)
-                new_V = _Periodic(flat, new_acts, new_succ).values(V)
+                new_acts, new_succ = _improve_layer(flat, acts, succ, periodic.layers, V, start, agent, m, width)
+                candidate = _Periodic(flat, new_acts, new_succ)
+                new_V = candidate.values(V)
                 new_start, new_value = _start(flat, new_V[0])
                 if new_value > value + GAIN_TOL * max(1.0, abs(value)):
                     acts, succ, V, start, value = new_acts, new_succ, new_V, new_start, new_value
+                    periodic = candidate
                     history.append(value)
                     improved = True
         if not improved or (clock is not None and clock.late()):
