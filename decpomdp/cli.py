@@ -173,7 +173,10 @@ def _phases(history) -> str:
 
 
 class _Progress:
-    """A solve's progress: a tqdm bar on a terminal, plain lines otherwise, or nothing.
+    """A solve's progress: a tqdm bar on a terminal, plain lines otherwise, or none.
+
+    ``mode`` is ``"bar"``, ``"lines"``, ``"none"`` (the header, the plan and
+    the summary without any progress) or ``"quiet"`` (nothing at all).
 
     Each restart announces its planner and start when its first record comes,
     and ends with a line of its value, its phases (records per phase) and why
@@ -216,17 +219,22 @@ class _Progress:
                 f"likelihood {record.likelihood:.10g} best {self.best:.12g}")
 
     def say(self, message: str) -> None:
-        if self.mode == "none":
+        if self.mode == "quiet":
             return
         if self.bar is not None:
             self.bar.write(message, file=sys.stdout)
         else:
             print(message, flush=True)
 
+    def progress_line(self, message: str) -> None:
+        """A line about the restarts' progress: left out with ``--progress none``, unlike the summary."""
+        if self.mode != "none":
+            self.say(message)
+
     def record(self, k, record) -> None:
         if k not in self._phase and self.describe is not None:
             start = self.describe(k)
-            self.say(f"restart {k} starts: {start.name}, {start.text}")
+            self.progress_line(f"restart {k} starts: {start.name}, {start.text}")
         changed = self._phase.get(k) != record.phase
         self._phase[k] = record.phase
         self.best = max(self.best, record.value)
@@ -253,7 +261,7 @@ class _Progress:
             if self.last is not None:
                 self.bar.set_postfix_str(self.short(*self.last), refresh=False)
             self.bar.update(1)
-        self.say(f"restart {k}: value {run.value:.10g} after {run.e_steps} E-steps; records {_phases(run.history)} "
+        self.progress_line(f"restart {k}: value {run.value:.10g} after {run.e_steps} E-steps; records {_phases(run.history)} "
                  f"({run.planner}, {run.stopped})")
 
     def close(self, interrupted: bool) -> None:
@@ -292,7 +300,7 @@ def _summary(result, model, settings) -> list:
         lines[-1] += f"; not the {asked[0] if len(set(asked)) == 1 else _sizes(asked)} nodes asked: {why}"
     tied = [c for c in best.policy.ties if len(c) > 1]
     if tied:
-        lines.append("  tied: " + "; ".join(f"agents {', '.join(map(str, c))} share one controller" for c in tied))
+        lines.append("  tied: " + "; ".join(f"agents {', '.join(model.agents[i].name for i in c)} share one controller" for c in tied))
     return lines
 
 
@@ -378,7 +386,7 @@ class _Stop:
 
 def _progress_mode(args) -> str:
     if args.quiet:
-        return "none"
+        return "quiet"
     mode = args.progress
     if mode in ("auto", "bar"):
         has_tqdm = importlib.util.find_spec("tqdm") is not None
@@ -522,7 +530,7 @@ def _solve(args, stop) -> int:
     progress.say(f"solving {model.name}: {model.n_agents} agents, {model.n_states} states, "
                  f"{nodes} nodes, {restarts}, seed {settings.seed}, algorithm {settings.algorithm}, "
                  f"discount {model.discount:g}" + (f" ({', '.join(where)})" if where else ""))
-    if mode != "none":
+    if mode != "quiet":
         for line in solve_plan.lines():
             progress.say(line)
     if ck is not None:
@@ -778,7 +786,8 @@ interruption:
     p.add_argument("--every", type=int, default=100, help="plain progress line every K iterations (0: never; "
                                                           "default 100)")
     p.add_argument("--progress", choices=["auto", "bar", "lines", "none"], default="auto",
-                   help="progress display (default auto: a bar on a terminal, lines otherwise)")
+                   help="progress display (default auto: a bar on a terminal, lines otherwise; "
+                   "none: the plan and the summary only)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--checkpoint", metavar="FILE", help="save the solve's state to FILE (atomically)")
     p.add_argument("--checkpoint-every", type=int, default=None, metavar="K",

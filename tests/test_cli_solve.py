@@ -162,6 +162,13 @@ def test_plain_progress_lines_and_quiet(tmp_path, capsys):
     code, out, err = run_main(["solve", "dectiger", "--nodes", "2", "--restarts", "1", "--max-iter", "5",
                                "--quiet"], capsys)
     assert (code, out, err) == (0, "", "")
+    # No progress, but the plan and the summary.
+    code, out, err = run_main(["solve", "dectiger", "--nodes", "2", "--restarts", "2", "--max-iter", "5",
+                               "--algorithm", "em", "--progress", "none"], capsys)
+    assert code == 0 and err == ""
+    assert not re.search(r"^restart \d", out, re.M)
+    assert out.startswith("solving dectiger: ") and "\nengine dense (auto)" in out
+    assert re.search(r"^best value \S+$", out, re.M) and re.search(r"^upper bounds: mdp 200", out, re.M)
 
 
 def test_exit_statuses_are_documented():

@@ -116,8 +116,8 @@ def test_tied_solves_say_so_in_the_summary_and_the_result_file(tmp_path, capsys)
     assert main(["solve", "dectiger:3", "--algorithm", "tied", "--nodes", "2", "--restarts", "1", "--max-iter", "20",
                  "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "  tied: agents 0, 1, 2 share one controller" in text
-    assert "tied across interchangeable agents (agents 0, 1, 2 share one of 2 nodes)" in text
+    assert "  tied: agents 1, 2, 3 share one controller" in text
+    assert "tied across interchangeable agents (agents 1, 2, 3 share one of 2 nodes)" in text
     doc = json.loads(out.read_text())
     assert doc["tied"] == [[0, 1, 2]]
     assert main(["evaluate", "dectiger:3", str(out)]) == 0

@@ -151,8 +151,9 @@ def shared_classes(model, nodes) -> list:
     return sorted(out)
 
 
-def _agents(members) -> str:
-    return f"agent{'s' if len(members) > 1 else ''} {', '.join(map(str, members))}"
+def _agents(model, members) -> str:
+    """``agents 1, 2, 3``: the agents at ``members`` by their names."""
+    return f"agent{'s' if len(members) > 1 else ''} {', '.join(model.agents[i].name for i in members)}"
 
 
 @builtin("tied")
@@ -178,7 +179,7 @@ class TiedPlanner(ImprovePlanner):
         if not shared:
             return super().describe(model, settings) + " (no interchangeable agents: nothing tied)"
         nodes = check_sizes(settings.nodes, model.n_agents)
-        what = "; ".join(f"{_agents(c)} share one of {nodes[c[0]]} node{'s' if nodes[c[0]] != 1 else ''}"
+        what = "; ".join(f"{_agents(model, c)} share one of {nodes[c[0]]} node{'s' if nodes[c[0]] != 1 else ''}"
                          for c in shared)
         return f"EM from random Moore controllers tied across interchangeable agents ({what}), then rounding and " \
                "greedy sweeps"
