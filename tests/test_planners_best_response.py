@@ -146,7 +146,8 @@ def test_the_n_agent_pipeline_leaves_the_periodic_start_its_time_where_mbdp_is_c
     from decpomdp.solver.schedules import FIRST_SHARE, Pipeline
     m = dp.models.get("firefighting:3")
     assert Pipeline().planner_for(m, dp.Settings(), 0)[1].share == FIRST_SHARE
-    assert Pipeline().planner_for(dp.models.get("firefighting:10"), dp.Settings(), 0)[1].share == 1.0
+    # no cheap MBDP search and no smaller member of a family to transfer from: restart 0 takes it all
+    assert Pipeline().planner_for(dp.models.get("sensors-20D"), dp.Settings(), 0)[1].share == 1.0
     r = dp.solve(m, nodes=2, time_limit=6.0, episodes=0)
     planners = [run.planner for run in r.runs]
     assert planners[:2] == ["best-response", "periodic"], planners

@@ -301,8 +301,8 @@ def test_the_command_line_reports_a_failing_planner_and_writes_the_others(outsid
 def test_every_built_in_planner_runs_by_name():
     m = dp.models.get("meeting")
     for name in dp.planner_names():
-        if name == "baseline":
-            continue  # a family's own policy: checked on the families below
+        if name in ("baseline", "transfer"):
+            continue  # a family's own policy, a family's smaller member: checked on the families below
         r = dp.solve(m, algorithm=name, nodes=2, restarts=1, max_iter=30)
         assert r.runs[0].planner in (name, "improve")  # the periodic start falls back to improve where MBDP cannot run
         assert r.value == pytest.approx(dp.evaluate(m, r.policy), abs=1e-9), name
@@ -310,6 +310,11 @@ def test_every_built_in_planner_runs_by_name():
     assert base.value == dp.evaluate(dp.models.get("firefighting:2"), dp.planners.baseline_policy("firefighting:2"))
     with pytest.raises(PlannerError, match="planner 'baseline' at restart 0 failed: PolicyError: no baseline"):
         dp.solve(MODEL, algorithm="baseline", restarts=1)
+    tiger = dp.models.get("dectiger:3")
+    r = dp.solve(tiger, algorithm="transfer", nodes=2, restarts=1, max_iter=30)
+    assert r.runs[0].planner == "transfer" and r.value == pytest.approx(dp.evaluate(tiger, r.policy), abs=1e-9)
+    with pytest.raises(PlannerError, match="model meeting has no smaller member of a built-in family"):
+        dp.solve(m, algorithm="transfer", restarts=1)
 
 
 @pytest.mark.slow

@@ -36,8 +36,9 @@ def test_the_schedule_takes_turns(problems):
     assert [p.layers for p in pipeline.SCHEDULE if isinstance(p, dp.planners.PeriodicPlanner)] == [3, 5, 3, 4, 3]
     # Above two agents restart 0 is EM's followed by best responses and growth; restarts 2 and 4 tie the
     # controllers of interchangeable agents where there are some, and are best responses elsewhere.
+    # Restart 6 transfers a solution of a smaller member of the model's family where there is one.
     many = [schedule.planner_for(dp.models.get("dectiger:3"), Settings(), k)[0] for k in range(7)]
-    assert many == ["best-response", "periodic", "tied", "open-loop", "looped-trees", "mealy", "best-response"]
+    assert many == ["best-response", "periodic", "tied", "open-loop", "looped-trees", "mealy", "transfer"]
     fire = [schedule.planner_for(dp.models.get("firefighting:3"), Settings(), k)[0] for k in range(6)]
     assert fire == ["best-response", "periodic", "best-response", "open-loop", "best-response", "mealy"]
     assert schedule.planner_for(dp.models.get("firefighting:3"), Settings(), 0)[1].grow == pipeline.GROWTH

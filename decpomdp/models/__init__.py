@@ -23,7 +23,7 @@ from .formats import DpomdpParseError, NdpomdpParseError, NdpomdpWarning, load_d
 from .io import FlatteningWarning, load, save
 from .model import Agent, DecPOMDP, ModelError, check_model
 from .symmetry import interchangeable_agents, is_symmetric, swap_is_symmetry
-from .registry import BUILTINS, Builtin, get, names
+from .registry import BUILTINS, Builtin, family_member, family_of, get, names
 
 __all__ = [
     "Agent",
@@ -37,6 +37,8 @@ __all__ = [
     "NdpomdpWarning",
     "broadcast_channel",
     "dectiger",
+    "family_member",
+    "family_of",
     "firefighting",
     "from_joint_tables",
     "get",

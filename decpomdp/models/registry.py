@@ -25,7 +25,7 @@ from .builtins import (LAYOUTS, broadcast_channel, chain, dectiger, firefighting
                        random_coupled, random_layout, random_ndpomdp, recycling_robots, recycling_team, sensor_network)
 from .io import load
 from .model import DecPOMDP, ModelError
-from ..files import check_memory
+from ..files import ResourceError, check_memory
 from ..lazy import lazy_module
 
 nx = lazy_module("networkx")
@@ -45,6 +45,10 @@ class Builtin:
     minimum : int         smallest ``K`` accepted
     memory : callable or None  ``memory(K)``: bytes the build allocates at most (an estimate)
     axes : callable or None    ``axes(K)``: the most axes one of its tables has
+    family : bool         whether ``K`` counts the agents and the models of every ``K`` cast their
+                          agents in the same roles, in order along the model (the first and the
+                          last at the ends): what :func:`family_member` and the ``transfer``
+                          planner rely on
     """
 
     name: str
@@ -55,6 +59,7 @@ class Builtin:
     minimum: int = 1
     memory: Callable | None = None
     axes: Callable | None = None
+    family: bool = False
 
     def __call__(self, size: int | None = None) -> DecPOMDP:
         if self.size is None:
@@ -115,18 +120,18 @@ def _sensor_layout(key: str) -> Builtin:
 
 _ENTRIES = [
     Builtin("dectiger", lambda k: dectiger(k), "Dec-Tiger with K agents (dectiger:K, default 2: the published one).",
-            "the number of agents", 2, memory=_TIGER, axes=lambda k: k + 2),
+            "the number of agents", 2, memory=_TIGER, axes=lambda k: k + 2, family=True),
     Builtin("broadcast", broadcast_channel, "The two-agent broadcast channel problem (4 states)."),
     Builtin("recycling", recycling_robots, "The two-robot recycling problem (4 states)."),
     Builtin("meeting", lambda k: meeting_grid(k), "Two robots meeting on a K x K grid (meeting:K, default 2).",
             "the grid side", 2, 2, memory=_MEETING),
     Builtin("firefighting", lambda k: firefighting(k),
             "Fire fighting: K agents between K + 1 houses (firefighting:K, default 2).", "the number of agents", 2,
-            memory=_QUADRATIC),
+            memory=_QUADRATIC, family=True),
     *[_sensor_layout(key) for key in LAYOUTS],
     Builtin("sensors-chain", lambda k: sensor_network(chain(k)),
             "Sensor-network target tracking on a chain of K sensors (sensors-chain:K, default 4).",
-            "the number of sensors", 4, 2, memory=lambda k: 10_000 * k),
+            "the number of sensors", 4, 2, memory=lambda k: 10_000 * k, family=True),
     Builtin("sensors-grid", lambda k: sensor_network(grid(k)),
             "Sensor-network target tracking on a K x K grid of sensors (sensors-grid:K, default 2).",
             "the grid side", 2, 2, memory=lambda k: 20_000 * k * k),
@@ -138,7 +143,7 @@ _ENTRIES = [
             "the number of agents", 3, 2, memory=_QUADRATIC),
     Builtin("recycling-team", lambda k: recycling_team(k),
             "K recycling robots on a line, coupled by crowding, a shared charger and rescues "
-            "(recycling-team:K, default 3).", "the number of robots", 3, 2, memory=_QUADRATIC),
+            "(recycling-team:K, default 3).", "the number of robots", 3, 2, memory=_QUADRATIC, family=True),
     Builtin("random-coupled", lambda k: random_coupled(nx.path_graph(k), seed=0),
             "Random factored model on a chain of K agents, local states coupled to the neighbours', seed 0 "
             "(random-coupled:K, default 3).", "the number of agents", 3, 2, memory=_QUADRATIC),
@@ -157,6 +162,55 @@ def names() -> list:
     True
     """
     return sorted(BUILTINS)
+
+
+def _signature(model) -> tuple:
+    """What identifies a model among a family's members: its name, its state variables and its
+    agents' names and alphabets."""
+    return (model.name, tuple((v.name, tuple(v.labels)) for v in model.states),
+            tuple((a.name, tuple(a.action.labels), tuple(a.observation.labels)) for a in model.agents))
+
+
+def family_of(model) -> "Builtin | None":
+    """The built-in family (:attr:`Builtin.family`) whose member with ``model.n_agents`` agents
+    ``model`` is, by its name, state variables and agents' alphabets (whatever its discount);
+    None where there is none (a model of a file, a built-in without a family).
+
+    Examples
+    --------
+    >>> family_of(get("firefighting:10")).name, family_of(get("broadcast"))
+    ('firefighting', None)
+    """
+    for entry in BUILTINS.values():
+        # A family's models are named after it (tested): only those are built and compared.
+        if not entry.family or model.n_agents < entry.minimum or not model.name.startswith(entry.name):
+            continue
+        try:
+            entry.check(model.n_agents)
+        except (ModelError, ResourceError):  # too large to build: not a member that was built
+            continue
+        member = entry.build(model.n_agents)
+        if _signature(member) == _signature(model):
+            return entry
+    return None
+
+
+def family_member(model, agents: int) -> DecPOMDP | None:
+    """The member with ``agents`` agents of ``model``'s built-in family (:func:`family_of`), at
+    ``model``'s discount; None where ``model`` has no family or the family has no such member.
+
+    Examples
+    --------
+    >>> family_member(get("firefighting:10"), 4).name
+    'firefighting-4-5-3'
+    >>> family_member(get("dectiger:3"), 2).n_agents, family_member(get("broadcast"), 3)
+    (2, None)
+    """
+    entry = family_of(model)
+    if entry is None or agents < entry.minimum:
+        return None
+    member = entry(agents)
+    return member if member.discount == model.discount else member.with_discount(model.discount)
 
 
 def _unknown(spec: str) -> ModelError:

@@ -17,6 +17,8 @@ same way.  Built in:
   one agent's layer at a time, against belief points over (state, the other agents' nodes), so
   its width is not cut by ``width ** agents`` joint trees;
 * ``open-loop`` (:mod:`.open_loop`): the best one-node policy, swept and grown;
+* ``transfer`` (:mod:`.transfer`): a smaller member of the model's family solved first, its
+  controllers cast onto the agents by position, then best responses;
 * ``baseline`` (:mod:`.baselines`): a family's hand-written policy.
 
 :mod:`.improve` holds the deterministic improvements they share (sweeps,
@@ -34,6 +36,7 @@ from .mbdp import MbdpResult, TreeLayer, mbdp_search, mbdp_start
 from .open_loop import OpenLoopPlanner, best_open_loop, best_open_loop_by_groups, max_sum, one_node_policy
 from .periodic import PeriodicPlanner
 from .point_periodic import PointPeriodicPlanner, PointPeriodicResult, point_periodic_search
+from .transfer import TransferPlanner, agent_maps, transferred
 from .registry import ENTRY_POINT_GROUP, get_planner, planner_names, register_planner, unregister_planner
 
 __all__ = [
@@ -55,7 +58,9 @@ __all__ = [
     "PlannerError",
     "Response",
     "TiedPlanner",
+    "TransferPlanner",
     "TreeLayer",
+    "agent_maps",
     "alternate",
     "baseline_policy",
     "best_response",
@@ -78,6 +83,7 @@ __all__ = [
     "register_planner",
     "respond_run",
     "response_count",
+    "transferred",
     "round_policy",
     "run_planner",
     "unregister_planner",

@@ -28,6 +28,12 @@ on every model) by starts drawn from restart ``k``'s own seed
 * ``looped-trees`` (the same models): every policy tree of the largest
   horizon within its budget, shared by each class, looped back to its root,
   evaluated exactly, the best swept;
+* ``transfer`` (above two agents, where the model is a member of a built-in family with a
+  smaller member: restart 6, or restart 1 where the MBDP search is not cheap, the periodic start
+  then taking restart 6): the smaller member solved by one round of the pipeline, in a third of
+  the time left at most,
+  its controllers cast onto the agents by position, then best responses and growth (restart 0
+  then takes at most half the time left);
 * ``mealy``: EM from a random 1-node Mealy controller, or, where its EM is
   not cheap, the periodic start :data:`FALLBACK`;
 * ``open-loop``: the best one-node policy, swept and grown.
@@ -51,10 +57,11 @@ from ..em.options import SettingsError
 from ..models import interchangeable_agents
 from ..planners import (BestResponsePlanner, ImprovePlanner, LoopedTreesPlanner, MealyPlanner, OpenLoopPlanner, PeriodicPlanner,
                         PointPeriodicPlanner,
-                        PlannerError, TiedPlanner, get_planner, planner_names)
+                        PlannerError, TiedPlanner, TransferPlanner, agent_maps, get_planner, planner_names)
 from ..planners.base import describe_planner, sizes_note
 from ..planners.periodic import CHEAP, interface_entries, mbdp_fits
 from ..planners.registry import reserve
+from ..planners.transfer import fits
 
 #: Nodes every restart of the pipeline may add to each controller once its sweeps or best responses
 #: stall (where the controllers are untied Moore FSCs: the Mealy, tied and looped-tree starts keep their sizes).
@@ -88,6 +95,32 @@ SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0, grow=GROWTH), MealyPlanner(1), Perio
 #: time, where MBDP's joint trees would narrow them.
 SCHEDULE_MANY = (_RESPOND, PeriodicPlanner(3, 0, grow=GROWTH), _TIED, OpenLoopPlanner(), _TREES, MealyPlanner(1),
                  _RESPOND, PointPeriodicPlanner(3, 1, grow=GROWTH))
+
+#: Where the model is a member of a built-in family with a smaller member to solve first
+#: (:func:`transfer_applies`), restart 6 is ``transfer``; where the MBDP search is not cheap
+#: (above four or five agents), restart 1 instead, which then gets restart 6's place.
+_TRANSFER = TransferPlanner(grow=GROWTH)
+
+
+def transfer_applies(model, settings) -> bool:
+    """Whether the ``transfer`` planner has a source for ``model``: a smaller member of its
+    built-in family whose agents' alphabets fit (:class:`~decpomdp.planners.TransferPlanner`).
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> s = dp.Settings()
+    >>> transfer_applies(dp.models.get("firefighting:10"), s), transfer_applies(dp.models.get("sensors-5P"), s)
+    (True, False)
+    """
+    if model.n_agents <= 2:
+        return False
+    try:
+        source = _TRANSFER.source_model(model, settings.nodes)
+    except PlannerError:
+        return False
+    return any(fits(model, source, m) for m in agent_maps(model.n_agents, source.n_agents))
+
 
 #: A Mealy start whose EM is not cheap is replaced by this periodic start.
 FALLBACK = PeriodicPlanner(4, 1, grow=GROWTH)
@@ -145,7 +178,14 @@ class Pipeline:
     def planner_for(self, model, settings, k: int) -> tuple:
         schedule = SCHEDULE if model.n_agents <= 2 else SCHEDULE_MANY
         planner = schedule[k % len(schedule)]
-        if k == 0 and planner is _RESPOND and mbdp_fits(model):
+        if schedule is SCHEDULE_MANY and k % len(schedule) in (1, 6) and transfer_applies(model, settings):
+            # Restart 1's MBDP search or, where it is cheap, restart 6's second best-response.
+            cheap = mbdp_fits(model)
+            if k % len(schedule) == (6 if cheap else 1):
+                planner = _TRANSFER
+            elif not cheap:
+                planner = schedule[1]
+        if k == 0 and planner is _RESPOND and (mbdp_fits(model) or transfer_applies(model, settings)):
             planner = _RESPOND_FIRST
         if isinstance(planner, (TiedPlanner, LoopedTreesPlanner)) and all(
                 len(c) == 1 for c in interchangeable_agents(model)):
