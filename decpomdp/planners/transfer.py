@@ -237,7 +237,8 @@ class TransferPlanner:
                 "by position, then alternating best responses" + growth_text(self.grow))
 
     def sizes_note(self, model, settings) -> str | None:
-        return "its controllers are the smaller model's solution's, grown where that raises the value"
+        return "its controllers are the smaller model's solution's" + (
+            ", grown where that raises the value" if self.grow else "")
 
     def __call__(self, context) -> RunResult:
         from ..solver import solve  # the solver imports the planners
