@@ -6,12 +6,12 @@ import pytest
 
 import decpomdp as dp
 from decpomdp.models import BUILTINS, family_member, family_of
-from decpomdp.planners import PlannerError, TransferPlanner, agent_maps, transferred
+from decpomdp.planners import Context, PlannerError, TransferPlanner, agent_maps, transferred
 from decpomdp.planners.periodic import interface_entries, mbdp_fits
 from decpomdp.planners.transfer import SOURCE_ENTRIES, best_cast, fits, source_agents
 from decpomdp.solver import Settings
 from decpomdp.solver import schedules
-from decpomdp.solver.restarts import restart_seed
+from decpomdp.solver.restarts import restart_seed, run_round
 
 
 @pytest.mark.parametrize("n, k", [(n, k) for n in range(1, 12) for k in range(1, n + 1)])
@@ -105,6 +105,22 @@ def test_the_planner_refuses_models_without_a_source_by_name():
                        (dict(source="firefighting:2", agents=2), "not both")]:
         with pytest.raises(ValueError, match=match):
             TransferPlanner(**bad)
+
+
+def test_the_source_round_is_the_solve_of_the_same_settings():
+    # run_round is the planners' way to the solver (they sit below it): the best of the same
+    # restarts as dp.solve's, without bounds or estimate.
+    m = dp.models.dectiger()
+    s = Settings(nodes=2, restarts=3, max_iter=10, seed=4, discount=0.9, bounds=False, episodes=0)
+    run, solved = run_round(m, s), dp.solve(m, s)
+    assert run.value == pytest.approx(solved.value, abs=1e-12) and run.restart == solved.runs.index(
+        max(solved.runs, key=lambda r: r.value))
+
+
+def test_the_planner_needs_a_solve_s_context():
+    ctx = Context(dp.models.dectiger(3), Settings(nodes=2), 0, np.random.SeedSequence(0))
+    with pytest.raises(PlannerError, match="runs inside a solve"):
+        TransferPlanner()(ctx)
 
 
 @pytest.mark.slow

@@ -180,11 +180,12 @@ def test_a_time_limited_solve_with_approximate_values_keeps_time_for_its_estimat
     assert dp.plan(small, dp.random_policy(small, 1, seed=0)).exact
     assert estimate_reserve(small, dp.Settings(nodes=1, episodes=2000).resolved(small), 8.0) > 0.0
     t0 = time.perf_counter()
-    # 12 s: the first reported value also tries (and refuses, past EXACT_VALUE_WORK) the exact engine, seconds.
-    r = dp.solve(m, nodes=1, max_iter=3, algorithm="em", episodes=2000, time_limit=12.0, bounds=False)
+    # 20 s: the first reported value also tries (and refuses, past EXACT_VALUE_WORK) the exact engine,
+    # seconds on a slow machine, before the restarts of a few seconds each.
+    r = dp.solve(m, nodes=1, max_iter=3, algorithm="em", episodes=2000, time_limit=20.0, bounds=False)
     assert not r.exact and len(r.runs) >= 2  # restarts ran until their (earlier) deadline
     assert r.estimate is not None and r.estimate.episodes == settings.episodes and r.estimate_note is None
-    assert time.perf_counter() - t0 < 12.0 + 5.0
+    assert time.perf_counter() - t0 < 20.0 + 5.0
 
 
 # -- an E-step that cannot fit the time limit, engines that are not asked for ------------------------

@@ -80,6 +80,10 @@ class Context:
         ``callback(record, policy)`` for every record; True asks to stop.
     on_state : callable or None
         ``on_state(state)`` after every resumable step (checkpoints).
+    solve_other : callable or None
+        ``solve_other(model, settings, time_limit)``: the best run of a short solve of another
+        model (the solver's :func:`~decpomdp.solver.run_round`), for a planner that
+        solves a related model first; None outside a solve.
     evaluations : int
         Evaluations made through :meth:`evaluate` so far.
 
@@ -102,6 +106,7 @@ class Context:
     state: object = None
     callback: object = None
     on_state: object = None
+    solve_other: object = None
     evaluations: int = field(default=0, init=False)
     rng: np.random.Generator = field(init=False, repr=False)
 

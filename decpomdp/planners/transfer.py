@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 
 from ..controllers import JointPolicy
+from ..models import DecPOMDP, family_member, get
 from ..inference import reward_scale
 from ..runs import Record, RunResult, StopReason
 from .base import PlannerError
@@ -210,8 +211,6 @@ class TransferPlanner:
     def source_model(self, model, nodes=3):
         """The model solved first (for controllers of ``nodes`` nodes), at ``model``'s discount; a
         :class:`PlannerError` where there is none."""
-        from ..models import DecPOMDP, family_member, get
-
         if self.source is not None:
             source = get(self.source) if isinstance(self.source, str) else self.source
             if not isinstance(source, DecPOMDP):
@@ -241,8 +240,9 @@ class TransferPlanner:
             ", grown where that raises the value" if self.grow else "")
 
     def __call__(self, context) -> RunResult:
-        from ..solver import solve  # the solver imports the planners
-
+        if context.solve_other is None:
+            raise PlannerError("transfer planner: it solves a smaller model first, so it runs inside a solve "
+                               "(dp.solve(model, algorithm='transfer')), whose context gives solve_other")
         model = context.model
         source = self.source_model(model, context.settings.nodes)
         if not any(fits(model, source, m) for m in agent_maps(model.n_agents, source.n_agents)):
@@ -250,16 +250,14 @@ class TransferPlanner:
                                f"{model.name}'s agents at the ends and in the middle")
         settings = context.settings
         limit = None
-        if context.deadline is not None:  # at least a second: a solve needs a positive time limit
+        if context.deadline is not None:  # at least a second, for the source's first restart
             limit = max(self.share * (context.deadline - time.perf_counter()), 1.0)
         seed = int(context.seed_sequence.generate_state(1)[0])
         inner = dataclasses.replace(settings, nodes=width_of(settings.nodes), algorithm="pipeline", bounds=False,
                                     restarts=min(settings.restarts, SOURCE_RESTARTS),
                                     episodes=0, seed=seed, discount=context.discount, method="auto",
                                     clusters=type(settings)().clusters)
-        solved = solve(source, inner, time_limit=limit)
-        if solved.interrupted:
-            raise KeyboardInterrupt(f"interrupted while solving {source.name}")
+        solved = context.solve_other(source, inner, limit)  # KeyboardInterrupt where interrupted
         policy, value, _ = best_cast(model, source, solved.policy, context.evaluate)
         scale = reward_scale(model, context.discount)
         first = Record(0, scale.likelihood(value), value, context.clock.seconds(), context.evaluations, 0, "transfer")

@@ -9,7 +9,7 @@ result file know nothing of what a planner does.
 
 from .checkpoint import DEFAULT_CHECKPOINT_EVERY, Checkpoint, CheckpointError, Checkpointer, load_checkpoint
 from .document import check_result, read_result, result_document, result_runs, write_result
-from .restarts import restart_seed, restart_seeds, run_restart, start_policy
+from .restarts import restart_seed, restart_seeds, run_restart, run_round, start_policy
 from .results import SolveResult
 from .schedules import SCHEDULES, RestartStart, algorithm_names, describe_restart, schedule_for
 from .settings import RESUME_FREE, TIME_LIMIT_RESTARTS, Execution, Settings, SettingsError
@@ -41,6 +41,7 @@ __all__ = [
     "result_runs",
     "resume",
     "run_restart",
+    "run_round",
     "schedule_for",
     "solve",
     "start_policy",

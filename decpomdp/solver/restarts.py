@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..controllers import JointPolicy, random_policy
-from ..planners import Context, run_planner
-from ..runs import Clock, RunResult
+from ..planners import Context, PlannerError, run_planner
+from ..runs import Clock, RunResult, StopReason
 from .schedules import schedule_for
 
 
@@ -94,5 +94,49 @@ def run_restart(model, k: int, state, settings, clock: Clock | None = None, call
     schedule = schedule_for(settings.algorithm) if schedule is None else schedule
     name, planner = schedule.planner_for(model, settings, k)
     context = Context(model, settings, k, restart_seed(settings.seed, k), Clock.started() if clock is None else clock,
-                      name, state, callback, on_state)
+                      name, state, callback, on_state, solve_other=run_round)
     return run_planner(planner, context)
+
+
+def run_round(model, settings, time_limit: float | None = None) -> RunResult:
+    """The best run of restarts ``0 .. settings.restarts - 1`` of ``settings.algorithm`` on
+    ``model``, one after another until ``time_limit`` seconds have passed (the first always
+    runs): a short solve of another model inside a restart (a
+    :class:`~decpomdp.planners.Context`'s ``solve_other``), without a solve's bounds, estimate, checkpoints or workers.
+    ``settings`` must be resolved (its seed and discount given); ``model`` is taken at its discount.
+
+    Raises
+    ------
+    PlannerError
+        Every restart failed (the first failure).
+    KeyboardInterrupt
+        A restart was interrupted.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> m = dp.models.dectiger(); s = dp.Settings(nodes=2, restarts=2, max_iter=5, seed=0, discount=0.9)
+    >>> r = run_round(m, s)
+    >>> r.restart in (0, 1), r.value == max(run_restart(m.with_discount(0.9), k, None, s).value for k in (0, 1))
+    (True, True)
+    """
+    if model.discount != settings.discount:
+        model = model.with_discount(settings.discount)
+    clock = Clock.started(time_limit)
+    schedule = schedule_for(settings.algorithm)
+    best, failure = None, None
+    for k in range(settings.restarts):
+        if k > 0 and clock.late():
+            break
+        try:
+            run = run_restart(model, k, None, settings, clock, schedule=schedule)
+        except PlannerError as exc:
+            failure = failure or exc
+            continue
+        if run.stopped == StopReason.INTERRUPTED or run.interrupted:
+            raise KeyboardInterrupt(f"interrupted while solving {model.name}")
+        if best is None or run.value > best.value:
+            best = run
+    if best is None:
+        raise failure
+    return best

@@ -33,13 +33,19 @@ def _masks(inputs, output, size_dict):
             m |= bit[i]
         return m
 
+    known: dict = {}  # a path search asks for the same few masks again and again
+
     def log_size(m):
-        total, k = 0.0, 0
-        while m:
-            if m & 1:
+        total = known.get(m)
+        if total is not None:
+            return total
+        total, k, rest = 0.0, 0, m
+        while rest:
+            if rest & 1:
                 total += logs[k]
-            m >>= 1
+            rest >>= 1
             k += 1
+        known[m] = total
         return total
 
     return [mask(t) for t in inputs], mask(output), log_size
