@@ -8,7 +8,7 @@ import decpomdp as dp
 from decpomdp.models import BUILTINS, family_member, family_of
 from decpomdp.planners import Context, PlannerError, TransferPlanner, agent_maps, transferred
 from decpomdp.planners.periodic import interface_entries, mbdp_fits
-from decpomdp.planners.transfer import SOURCE_ENTRIES, best_cast, fits, source_agents
+from decpomdp.planners.transfer import SOURCE_ENTRIES, best_cast, source_agents
 from decpomdp.solver import Settings
 from decpomdp.solver import schedules
 from decpomdp.solver.restarts import restart_seed, run_round
