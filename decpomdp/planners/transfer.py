@@ -101,7 +101,7 @@ def transferred(policy, mapping) -> JointPolicy:
 
 def best_cast(model, source, policy, value) -> tuple:
     """The best of ``source``'s ``policy`` cast onto ``model``'s agents by every map of
-    :func:`agent_maps` that :func:`fits`, by ``value(joint policy)``: ``(policy, value, map)``
+    :func:`agent_maps` that :func:`~decpomdp.planners.transfer.fits`, by ``value(joint policy)``: ``(policy, value, map)``
     (the first best in the maps' order); None where no map fits.
 
     Examples
@@ -137,7 +137,7 @@ def source_agents(model, member, width: int = 3) -> int | None:
     """The source's number of agents for ``model`` (``member(k)`` its family's ``k``-agent model, or
     None where there is none): the largest ``k`` below ``model.n_agents`` whose MBDP search is
     cheap (:func:`~decpomdp.planners.periodic.mbdp_fits`) and whose joint interface at ``width``
-    nodes per agent is at most :data:`SOURCE_ENTRIES`, else the smallest there is; None where there
+    nodes per agent is at most :data:`~decpomdp.planners.transfer.SOURCE_ENTRIES`, else the smallest there is; None where there
     is no smaller member.
 
     Examples

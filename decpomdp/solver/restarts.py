@@ -99,7 +99,7 @@ def run_restart(model, k: int, state, settings, clock: Clock | None = None, call
 
 
 def run_round(model, settings, time_limit: float | None = None) -> RunResult:
-    """The best run of restarts ``0 .. settings.restarts - 1`` of ``settings.algorithm`` on
+    """The best run of restarts 0 to ``settings.restarts - 1`` of ``settings.algorithm`` on
     ``model``, one after another until ``time_limit`` seconds have passed (the first always
     runs): a short solve of another model inside a restart (a
     :class:`~decpomdp.planners.Context`'s ``solve_other``), without a solve's bounds, estimate, checkpoints or workers.
