@@ -20,8 +20,8 @@ import time
 from dataclasses import dataclass
 
 from ..controllers import JointPolicy
-from ..models import DecPOMDP, family_member, get
 from ..inference import reward_scale
+from ..models import DecPOMDP, family_member, get
 from ..runs import Record, RunResult, StopReason
 from .base import PlannerError
 from .best_response import respond_run
@@ -101,8 +101,8 @@ def transferred(policy, mapping) -> JointPolicy:
 
 def best_cast(model, source, policy, value) -> tuple:
     """The best of ``source``'s ``policy`` cast onto ``model``'s agents by every map of
-    :func:`agent_maps` that :func:`~decpomdp.planners.transfer.fits`, by ``value(joint policy)``: ``(policy, value, map)``
-    (the first best in the maps' order); None where no map fits.
+    :func:`agent_maps` that :func:`~decpomdp.planners.transfer.fits`, by ``value(joint policy)``:
+    ``(policy, value, map)`` (the first best in the maps' order); None where no map fits.
 
     Examples
     --------
@@ -137,8 +137,8 @@ def source_agents(model, member, width: int = 3) -> int | None:
     """The source's number of agents for ``model`` (``member(k)`` its family's ``k``-agent model, or
     None where there is none): the largest ``k`` below ``model.n_agents`` whose MBDP search is
     cheap (:func:`~decpomdp.planners.periodic.mbdp_fits`) and whose joint interface at ``width``
-    nodes per agent is at most :data:`~decpomdp.planners.transfer.SOURCE_ENTRIES`, else the smallest there is; None where there
-    is no smaller member.
+    nodes per agent is at most :data:`~decpomdp.planners.transfer.SOURCE_ENTRIES`, else the
+    smallest there is; None where there is no smaller member.
 
     Examples
     --------
@@ -277,4 +277,5 @@ class TransferPlanner:
                 f"grow={self.grow!r})")
 
 
-__all__ = ["SOURCE_ENTRIES", "SOURCE_RESTARTS", "TransferPlanner", "agent_maps", "best_cast", "fits", "source_agents", "transferred"]
+__all__ = ["SOURCE_ENTRIES", "SOURCE_RESTARTS", "TransferPlanner", "agent_maps", "best_cast", "fits", "source_agents",
+           "transferred"]

@@ -102,8 +102,8 @@ def run_round(model, settings, time_limit: float | None = None) -> RunResult:
     """The best run of restarts 0 to ``settings.restarts - 1`` of ``settings.algorithm`` on
     ``model``, one after another until ``time_limit`` seconds have passed (the first always
     runs): a short solve of another model inside a restart (a
-    :class:`~decpomdp.planners.Context`'s ``solve_other``), without a solve's bounds, estimate, checkpoints or workers.
-    ``settings`` must be resolved (its seed and discount given); ``model`` is taken at its discount.
+    :class:`~decpomdp.planners.Context`'s ``solve_other``), without a solve's bounds, estimate,
+    checkpoints or workers.  ``model`` is taken at ``settings.discount`` (its own where None).
 
     Raises
     ------
@@ -120,6 +120,7 @@ def run_round(model, settings, time_limit: float | None = None) -> RunResult:
     >>> r.restart in (0, 1), r.value == max(run_restart(m.with_discount(0.9), k, None, s).value for k in (0, 1))
     (True, True)
     """
+    settings = settings.resolved(model)  # a seed drawn where None, the discount made explicit
     if model.discount != settings.discount:
         model = model.with_discount(settings.discount)
     clock = Clock.started(time_limit)
