@@ -30,21 +30,29 @@ def main(argv=None) -> int:
         interrupted.append(signum)
         raise KeyboardInterrupt
 
+    def on_unraisable(unraisable):
+        # Raised where Python cannot propagate it (importlib's module-lock callbacks): it is
+        # dropped there, and the flag ends the command once the imports return.
+        if not issubclass(unraisable.exc_type, KeyboardInterrupt):
+            previous_hook(unraisable)
+
     # A Ctrl-C inside an extension module's import (numpy's) can surface as that module's
     # ImportError instead of a KeyboardInterrupt: the flag tells the two apart.
     previous = signal.signal(signal.SIGINT, on_sigint)
+    previous_hook, sys.unraisablehook = sys.unraisablehook, on_unraisable
     try:
         from decpomdp.cli import main as command_line
     except KeyboardInterrupt:
-        sys.stderr.write("decpomdp: interrupted\n")
-        return EXIT_INTERRUPTED
+        interrupted.append(signal.SIGINT)
     except ImportError:
         if not interrupted:
             raise
-        sys.stderr.write("decpomdp: interrupted\n")
-        return EXIT_INTERRUPTED
     finally:
         signal.signal(signal.SIGINT, previous)
+        sys.unraisablehook = previous_hook
+    if interrupted:
+        sys.stderr.write("decpomdp: interrupted\n")
+        return EXIT_INTERRUPTED
     return command_line(argv)
 
 

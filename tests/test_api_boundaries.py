@@ -138,6 +138,27 @@ def test_ctrl_c_during_the_imports_ends_quietly(delay):
         assert done.stderr.strip().endswith("interrupted") and len(done.stderr.strip().splitlines()) == 1, done.stderr
 
 
+@pytest.mark.slow
+def test_ctrl_c_where_python_cannot_raise_it_during_the_imports_still_ends_quietly():
+    """A Ctrl-C whose KeyboardInterrupt is raised where Python can only report it as unraisable
+    (importlib's module-lock callbacks; here an object's ``__del__`` while ``decpomdp.cli`` is being
+    found): no "Exception ignored" traceback, and the command still stops with 130."""
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    script = ("import os, signal, sys\nfrom decpomdp_launch import main\n"
+              "class Bomb:\n"
+              "    def __del__(self):\n"
+              "        os.kill(os.getpid(), signal.SIGINT)\n"
+              "class Finder:\n"
+              "    def find_spec(self, name, path=None, target=None):\n"
+              "        if name == 'decpomdp.cli':\n"
+              "            Bomb()\n"
+              "sys.meta_path.insert(0, Finder())\n"
+              "sys.exit(main())")
+    done = subprocess.run([sys.executable, "-c", script, "info", "dectiger"], capture_output=True, text=True,
+                          env=env, timeout=60)
+    assert (done.returncode, done.stdout, done.stderr) == (130, "", "decpomdp: interrupted\n")
+
+
 # -- picture sizes (found by the command-line fuzz) ---------------------------------------------------
 @pytest.mark.parametrize("options,message", [
     (["--dpi", "0"], "picture resolution (dpi) must be an integer >= 20, got 0"),
