@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 import decpomdp as dp
 from decpomdp.solver import Settings, load_checkpoint, resume, solve
 from decpomdp.em import m_step, run_em
+from decpomdp.runs import StopReason
 from decpomdp.em.accelerate import project, squarem
 from decpomdp.inference import EStep, plan, reward_scale
 from builders import CtrlC, factored_node_controller, random_flat_model as random_model
@@ -181,3 +182,16 @@ def test_squarem_accepts_an_extrapolated_point_only_at_or_above_the_first_em_ite
         assert kept == [0.10, 0.50] and step.next is path[2]  # the plain EM point theta2
         assert step.state["step_max"] == 1.0  # the maximal step shrinks (4 / 4)
     assert all(b >= a for a, b in zip(kept, kept[1:]))
+
+
+@pytest.mark.parametrize("accelerate", ["squarem", "none"])
+def test_a_run_past_its_deadline_stops_after_its_first_e_step(accelerate):
+    """The first E-step always runs (a run has a policy to return); SQUAREM's next E-steps of
+    the same cycle are cut, so a late run passes its deadline by one E-step, not three."""
+    import time
+    m = dp.models.dectiger()
+    start = dp.random_policy(m, 2, seed=0)
+    r = run_em(m, start, max_iter=30, tol=-1, accelerate=accelerate, deadline=time.perf_counter())
+    assert [h.e_steps for h in r.history] == [1]
+    assert r.stopped == StopReason.TIME_LIMIT
+    assert abs(r.value - dp.evaluate(m, start)) < 1e-9  # the one evaluated policy is the result

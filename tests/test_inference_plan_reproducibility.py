@@ -71,3 +71,72 @@ def test_random_greedy_plans_and_solves_above_ten_operands_are_the_same_in_every
     assert first["cost"] == second["cost"]
     assert first["steps"] == second["steps"]
     assert first["solve"] == second["solve"]  # bit for bit (floats at repr precision)
+
+
+# -- the greedy trials against their plain reference -----------------------------------------------
+def reference_trial(live, out, log_size, rng, noise):
+    """One randomised greedy trial as its definition reads: every pair, in order, one draw each."""
+    import math
+    path, total = [], 0.0
+    while len(live) > 1:
+        seen = twice = thrice = 0
+        for m in live:
+            thrice |= twice & m
+            twice |= seen & m
+            seen |= m
+        choice, choice_cost = None, math.inf
+        for i in range(len(live)):
+            for j in range(i + 1, len(live)):
+                a, b = live[i], live[j]
+                if not a & b and choice is not None:
+                    continue
+                keep = (a & b & thrice) | ((a ^ b) & twice) | ((a | b) & out)
+                cost = math.exp(log_size(keep)) - math.exp(log_size(a)) - math.exp(log_size(b))
+                if rng is not None:
+                    cost += abs(cost) * noise * rng.standard_normal()
+                if cost < choice_cost:
+                    choice, choice_cost = (i, j, keep), cost
+        i, j, keep = choice
+        total += math.exp(log_size(live[i] | live[j]))
+        path.append((i, j))
+        live = [m for k, m in enumerate(live) if k not in (i, j)] + [keep]
+    return path, total
+
+
+def reference_greedy(inputs, output, size_dict, trials=32, noise=0.3):
+    import numpy as np
+    from decpomdp.dbn.contraction.paths import _masks
+    terms, out, log_size = _masks(inputs, output, size_dict)
+    best, best_cost = None, float("inf")
+    for trial in range(trials):
+        rng = None if trial == 0 else np.random.default_rng(trial)
+        path, cost = reference_trial(list(terms), out, log_size, rng, noise)
+        if cost < best_cost:
+            best, best_cost = path, cost
+    return best
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_greedy_paths_equal_the_plain_reference_on_random_contractions(seed):
+    import numpy as np
+    rng = np.random.default_rng(seed)
+    names = [f"i{k}" for k in range(int(rng.integers(8, 30)))]
+    sizes = {n: int(rng.integers(1, 6)) for n in names}
+    inputs = [list(rng.choice(names, size=int(rng.integers(1, 5)), replace=False))
+              for _ in range(int(rng.integers(11, 30)))]
+    if seed % 3 == 0:  # some operands share nothing with the first two
+        inputs = [["z0"], ["z1"]] + inputs
+        sizes.update(z0=2, z1=3)
+    used = sorted({i for t in inputs for i in t})
+    output = list(rng.choice(used, size=int(rng.integers(0, 4)), replace=False))
+    fast = contraction.RepeatableGreedy()(inputs, output, sizes)
+    assert fast == reference_greedy(inputs, output, sizes)
+
+
+def test_greedy_paths_equal_the_plain_reference_on_a_model_network():
+    space = {}
+    exec(PLAN_SCRIPT.replace("dectiger(4)", "dectiger(5)"), space)
+    operands = space["operands"]
+    inputs = [list(op.inds) for op in operands]
+    sizes = {i: n for op in operands for i, n in zip(op.inds, op.shape)}
+    assert contraction.RepeatableGreedy()(inputs, [], sizes) == reference_greedy(inputs, [], sizes)

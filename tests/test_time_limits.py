@@ -181,11 +181,15 @@ def test_a_time_limited_solve_with_approximate_values_keeps_time_for_its_estimat
     assert estimate_reserve(small, dp.Settings(nodes=1, episodes=2000).resolved(small), 8.0) > 0.0
     t0 = time.perf_counter()
     # 20 s: the first reported value also tries (and refuses, past EXACT_VALUE_WORK) the exact engine,
-    # seconds on a slow machine, before the restarts of a few seconds each.
-    r = dp.solve(m, nodes=1, max_iter=3, algorithm="em", episodes=2000, time_limit=20.0, bounds=False)
-    assert not r.exact and len(r.runs) >= 2  # restarts ran until their (earlier) deadline
+    # seconds on a slow machine, before restarts of seconds each.
+    limit = 20.0
+    r = dp.solve(m, nodes=1, max_iter=3, algorithm="em", episodes=2000, time_limit=limit, bounds=False)
+    # The restarts ran until their (earlier) deadline (which cut the last of them, or came as it
+    # ended: on a fast machine several ran), and the estimate came after it.
+    assert not r.exact and (r.runs[-1].stopped == StopReason.TIME_LIMIT or len(r.runs) >= 2)
     assert r.estimate is not None and r.estimate.episodes == settings.episodes and r.estimate_note is None
-    assert time.perf_counter() - t0 < 20.0 + 5.0
+    # Past the deadline a restart's E-step in progress is cut: the solve ends within about its limit.
+    assert time.perf_counter() - t0 < limit + 5.0
 
 
 # -- an E-step that cannot fit the time limit, engines that are not asked for ------------------------

@@ -14,7 +14,11 @@ policies it accepts, in order, with non-decreasing likelihoods, the policy
 the next step starts from, and its own state for the next step.  A run
 commits between steps, so its state there (the policy, the engine's state and
 the accelerator's JSON-able state) continues to exactly the uninterrupted
-trajectory.
+trajectory.  Under a time limit an E-step after the step's first may be cut
+(:class:`~decpomdp.runs.TimeUp`); the step then returns the points evaluated
+so far and the plain EM point after the last of them, as a plain step would
+have, so that a run's first step (which always runs) passes the deadline by
+one E-step at most.
 
 * ``"none"``: plain EM, one E-step and one M-step per step (the paper).
 * ``"squarem"``: SQUAREM (Varadhan & Roland 2008, scheme S3 with an adaptive
@@ -39,6 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..runs import TimeUp, poll, watching
 from .mstep import m_step
 
 #: SQUAREM's maximal step starts at 1 (plain EM) and grows by this factor.
@@ -58,16 +63,25 @@ class Iteration:
         The engine's state before the next E-step.
     e_steps, m_steps : int
         Counts so far (a resumed run continues them).
+    clock : Clock, optional
+        Past its deadline an E-step is cut (:class:`~decpomdp.runs.TimeUp`), except the
+        ``unwatched`` next ones.
     """
 
-    def __init__(self, engine, scale, floor: float, engine_state=None, e_steps: int = 0, m_steps: int = 0):
+    def __init__(self, engine, scale, floor: float, engine_state=None, e_steps: int = 0, m_steps: int = 0,
+                 clock=None):
         self.engine, self.scale, self.floor = engine, scale, floor
         self.engine_state = engine_state
         self.e_steps, self.m_steps = int(e_steps), int(m_steps)
+        self.clock, self.unwatched = clock, 0
 
     def e(self, policy):
         """The E-step of ``policy`` (its likelihood and counts)."""
-        estep = self.engine.e_step(policy, self.scale, self.engine_state)
+        watch = self.clock if self.unwatched <= 0 else None
+        self.unwatched -= 1
+        with watching(watch):
+            poll()  # none begins past the deadline, whether or not the engine polls within it
+            estep = self.engine.e_step(policy, self.scale, self.engine_state)
         self.engine_state = estep.state
         self.e_steps += 1
         return estep
@@ -156,7 +170,10 @@ def squarem(em: Iteration, policy, budget: int, state=None) -> Step:
     e0 = em.e(p0)
     accepted = [(p0, e0, em.e_steps, em.m_steps)]
     p1 = em.m(p0, e0)
-    e1 = em.e(p1)
+    try:
+        e1 = em.e(p1)
+    except TimeUp:  # the deadline: the plain step's result
+        return Step(accepted, p1, {"step_max": step_max})
     accepted.append((p1, e1, em.e_steps, em.m_steps))
     p2 = em.m(p1, e1)
     t0, t1, t2 = _vector(p0), _vector(p1), _vector(p2)
@@ -166,7 +183,10 @@ def squarem(em: Iteration, policy, budget: int, state=None) -> Step:
         return Step(accepted, p2, {"step_max": step_max})
     alpha = max(-step_max, min(-1.0, -math.sqrt(rr / vv)))
     candidate = project(p0, t0 - 2 * alpha * r + alpha * alpha * v, p2, em.floor)
-    ec = em.e(candidate)
+    try:
+        ec = em.e(candidate)
+    except TimeUp:
+        return Step(accepted, p2, {"step_max": step_max})
     if math.isfinite(ec.likelihood) and ec.likelihood >= e1.likelihood:
         accepted.append((candidate, ec, em.e_steps, em.m_steps))
         if alpha == -step_max:

@@ -14,7 +14,7 @@ from __future__ import annotations
 from ..controllers import JointPolicy
 from ..inference import reward_scale
 from ..inference.plan import EngineChoice
-from ..runs import Clock, Record, RunResult, StopReason, TimeUp, watching
+from ..runs import Clock, Record, RunResult, StopReason, TimeUp
 from .accelerate import ACCELERATORS, Iteration
 from .mstep import m_step
 from .options import EMOptions
@@ -144,17 +144,18 @@ def run_em(model, policy: JointPolicy | None, settings=None, *, callback=None, s
     stopped = committed.stopped if committed and committed.stopped else StopReason.MAX_ITER
     engine_state = committed.engine_state if committed else None
     em = Iteration(engine, scale, options.floor, engine.start() if engine_state is None else engine_state,
-                   committed.e_steps if committed else 0, committed.m_steps if committed else 0)
+                   committed.e_steps if committed else 0, committed.m_steps if committed else 0, clock)
     accel_state = committed.accel_state if committed else None
     interrupted = False
     try:
         while committed is None or committed.stopped is None:
             budget = max_iter + 1 - em.e_steps
-            # Past the deadline a step in progress is cut (a long E-step): the run ends at its
-            # last commit.  Its first step always runs, so that it has a policy to return.
+            # Past the deadline an E-step in progress is cut (a long E-step): the run ends at its
+            # last commit, or the step at its last E-step.  The run's first E-step always runs, so
+            # that it has a policy to return.
+            em.unwatched = 1 if committed is None else 0
             try:
-                with watching(clock if committed is not None else None):
-                    step = accelerate(em, policy, budget, accel_state)
+                step = accelerate(em, policy, budget, accel_state)
             except TimeUp:
                 stopped = StopReason.TIME_LIMIT
                 break

@@ -160,16 +160,26 @@ class RepeatableGreedy(oe.paths.PathOptimizer):
 
     def __call__(self, inputs, output, size_dict, memory_limit=None):
         terms, out, log_size = _masks(inputs, output, size_dict)
+        known: dict = {}
+
+        def size(m):  # exp(log_size): the same float every time, computed once per mask
+            value = known.get(m)
+            if value is None:
+                value = known[m] = math.exp(log_size(m))
+            return value
+
         best, best_cost = None, math.inf
         for trial in range(max(self.trials, 1)):
             rng = None if trial == 0 else np.random.default_rng(trial)
-            path, cost = self._trial(list(terms), out, log_size, rng)
+            path, cost = self._trial(list(terms), out, size, rng)
             if cost < best_cost:
                 best, best_cost = path, cost
         return best
 
-    def _trial(self, live, out, log_size, rng):
+    def _trial(self, live, out, size, rng):
         path, total = [], 0.0
+        noise = self.noise
+        normals, used = [], 0  # the generator's draws in batches: the same sequence as one by one
         while len(live) > 1:
             # Bits held by at least two and three operands: an index of the
             # pair is still needed if another operand holds it (or the output).
@@ -178,21 +188,28 @@ class RepeatableGreedy(oe.paths.PathOptimizer):
                 thrice |= twice & m
                 twice |= seen & m
                 seen |= m
+            sizes = [size(m) for m in live]
+            n = len(live)
             choice, choice_cost = None, math.inf
-            for i in range(len(live)):
-                a = live[i]
-                for j in range(i + 1, len(live)):
+            for i in range(n):
+                a, size_a = live[i], sizes[i]
+                # The first pair is costed whatever it shares, after it only pairs sharing an index.
+                partners = range(1, n) if i == 0 and not a & live[1] else [j for j in range(i + 1, n) if a & live[j]]
+                for j in partners:
                     b = live[j]
                     if not a & b and choice is not None:
                         continue
                     keep = (a & b & thrice) | ((a ^ b) & twice) | ((a | b) & out)
-                    cost = math.exp(log_size(keep)) - math.exp(log_size(a)) - math.exp(log_size(b))
+                    cost = size(keep) - size_a - sizes[j]
                     if rng is not None:
-                        cost += abs(cost) * self.noise * rng.standard_normal()
+                        if used == len(normals):
+                            normals, used = rng.standard_normal(256).tolist(), 0
+                        cost += abs(cost) * noise * normals[used]
+                        used += 1
                     if cost < choice_cost:
                         choice, choice_cost = (i, j, keep), cost
             i, j, keep = choice
-            total += math.exp(log_size(live[i] | live[j]))
+            total += size(live[i] | live[j])
             path.append((i, j))
             live = [m for k, m in enumerate(live) if k not in (i, j)] + [keep]
         return path, total
