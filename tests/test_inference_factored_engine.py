@@ -209,7 +209,7 @@ def test_bad_clusters_are_refused_with_the_name(clusters, message):
 @pytest.mark.slow
 def test_cli_solve_prints_the_engine_and_writes_the_estimate(tmp_path, capsys):
     out = tmp_path / "ff6.json"
-    assert main(["solve", "firefighting:6", "--algorithm", "improve", "--nodes", "2", "--restarts", "1",
+    assert main(["solve", "firefighting:6", "--algorithm", "em", "--nodes", "2", "--restarts", "1",
                  "--max-iter", "3", "--episodes", "1000", "--out", str(out)]) == 0
     text = capsys.readouterr()
     printed = text.out + text.err
@@ -280,6 +280,6 @@ def test_settings_keep_clusters_and_episodes_and_old_files_simulate_nothing():
 @pytest.mark.slow
 def test_exact_solves_simulate_nothing_and_say_exact(tmp_path):
     m = dp.models.firefighting(2)
-    r = dp.solve(m, nodes=2, restarts=1, max_iter=3, method="factored")
+    r = dp.solve(m, nodes=2, restarts=1, max_iter=3, method="factored", algorithm="em")
     assert r.exact and r.estimate is None  # the reported value is decpomdp evaluate's, exact here
     assert r.value == pytest.approx(dp.evaluate(m, r.policy), abs=1e-12)
