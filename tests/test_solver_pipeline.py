@@ -23,7 +23,7 @@ from decpomdp.planners.mbdp import mbdp_search
 from decpomdp.runs import RunResult
 from decpomdp.solver import Settings
 from decpomdp.solver import schedules as pipeline
-from decpomdp.solver.restarts import run_restart
+from decpomdp.solver.restarts import restart_seed, run_restart
 
 
 
@@ -42,9 +42,18 @@ def test_the_schedule_takes_turns(problems):
     fire = [schedule.planner_for(dp.models.get("firefighting:3"), Settings(), k)[0] for k in range(6)]
     assert fire == ["best-response", "periodic", "best-response", "open-loop", "best-response", "mealy"]
     assert schedule.planner_for(dp.models.get("firefighting:3"), Settings(), 0)[1].grow == pipeline.GROWTH
-    # A 1-node Mealy controller on Mars is 256 x 9^2 interface entries: not cheap, a periodic start instead.
+    # A 1-node Mealy controller on Mars is 256 x 9^2 interface entries: not cheap, a periodic start instead,
+    # and EM on that (20 nodes) is not cheap either: its MBDP start improved by point-based backups.
     mars = dp.load(problems / "Mars.dpomdp", discount=0.9)
-    assert schedule.planner_for(mars, Settings(), 2)[1] == pipeline.FALLBACK
+    fallback = pipeline.FALLBACK
+    assert schedule.planner_for(mars, Settings(), 2)[1] == dp.planners.PointPeriodicPlanner(
+        fallback.layers, fallback.extra, grow=fallback.grow, start_rounds=dp.planners.periodic.PERIODIC_ROUNDS)
+    # On Mars every periodic start of the first round is point-based; on Dec-Tiger (2 states) none is.
+    assert [schedule.planner_for(mars, Settings(), k)[0] for k in range(8)] == [
+        "improve", "point-periodic", "point-periodic", "point-periodic", "point-periodic", "open-loop",
+        "point-periodic", "point-periodic"]
+    assert schedule.planner_for(mars, Settings(), 9)[1] == dp.planners.PeriodicPlanner(3, 0, start="random",
+                                                                                      grow=pipeline.GROWTH)
 
 
 @pytest.mark.slow
@@ -334,3 +343,20 @@ def test_no_restart_of_a_later_round_repeats_the_first_round():
         assert first.history[0].likelihood != later.history[0].likelihood, (k, first.planner, later.planner)
     # The first round is the schedule as it was: the MBDP periodic starts and the open-loop start.
     assert [pipeline.Pipeline().planner_for(m, s, k)[1] for k in range(8)] == list(pipeline.SCHEDULE)
+
+
+@pytest.mark.slow
+def test_a_two_agent_periodic_start_too_large_for_em_is_improved_point_based_never_below_mbdp():
+    """meeting:3, restart 1 (3 layers x 3 nodes, 81 x 9^2 interface entries: EM not cheap): the
+    pipeline's point-based start from the same MBDP controller as the periodic planner's."""
+    m = dp.models.get("meeting:3").with_discount(0.9)
+    point = run_restart(m, 1, None, Settings(algorithm="pipeline"))
+    mbdp = run_restart(m, 1, None, Settings(algorithm="periodic"))
+    assert (point.planner, mbdp.planner) == ("point-periodic", "periodic")
+    assert point.value > mbdp.value + 0.1  # 4.51 against 3.65
+    assert abs(point.value - dp.evaluate(m, point.policy)) <= 1e-9
+    # The point-based search from the periodic planner's own MBDP controller (its seed, width, rounds).
+    search = dp.planners.point_periodic_search(m, 3, 3, seed=np.random.default_rng(restart_seed(Settings().seed, 1)),
+                                               start_rounds=dp.planners.periodic.PERIODIC_ROUNDS)
+    assert search.start_value == pytest.approx(mbdp.value, abs=1e-9)
+    assert point.value == pytest.approx(search.value, abs=1e-9)

@@ -373,6 +373,9 @@ class PointPeriodicPlanner:
     of agents as the MBDP start is, only where its joint tables would pass ``POINT_ENTRIES``.
     The controller is the result (deterministic, evaluated exactly by its layers); a model whose
     flat joint tables do not fit gets the ``improve`` planner instead (growing by ``grow`` nodes).
+    ``start_rounds`` are the MBDP start's rounds (with those of the periodic planner,
+    :data:`~decpomdp.planners.periodic.PERIODIC_ROUNDS`, and the same seed and width, the start
+    is that planner's MBDP controller, so the result is never below it).
 
     Examples
     --------
@@ -385,10 +388,13 @@ class PointPeriodicPlanner:
     layers: int = 3
     extra: int = 1
     grow: int = 0
+    start_rounds: int = 2
     name = "point-periodic"
 
     def __post_init__(self):
         check_growth(self.grow, self.name)
+        if isinstance(self.start_rounds, bool) or not isinstance(self.start_rounds, int) or self.start_rounds < 0:
+            raise ValueError(f"{self.name} planner: start_rounds must be an integer >= 0, got {self.start_rounds!r}")
 
     def width_for(self, model, settings) -> int:
         """``W + extra``, narrower where the joint tables would pass ``POINT_ENTRIES``."""
@@ -414,7 +420,8 @@ class PointPeriodicPlanner:
             return ImprovePlanner(grow=self.grow)(context.fresh())
         try:
             search = point_periodic_search(model, self.layers, self.width_for(model, context.settings),
-                                           seed=context.rng, discount=context.discount, clock=context.clock)
+                                           seed=context.rng, discount=context.discount, clock=context.clock,
+                                           start_rounds=self.start_rounds)
         except ValueError:  # the flat joint tables do not fit the memory (ResourceError)
             return ImprovePlanner(grow=self.grow)(context.fresh())
         return as_found(context, search, reward_scale(model, context.discount), self.name, self.name)

@@ -59,7 +59,7 @@ from ..planners import (BestResponsePlanner, ImprovePlanner, LoopedTreesPlanner,
                         PointPeriodicPlanner,
                         PlannerError, TiedPlanner, TransferPlanner, agent_maps, get_planner, planner_names)
 from ..planners.base import describe_planner, sizes_note
-from ..planners.periodic import CHEAP, interface_entries, mbdp_fits
+from ..planners.periodic import CHEAP, PERIODIC_ROUNDS, interface_entries, mbdp_fits
 from ..planners.registry import reserve
 from ..planners.transfer import fits
 
@@ -124,6 +124,28 @@ def transfer_applies(model, settings) -> bool:
 
 #: A Mealy start whose EM is not cheap is replaced by this periodic start.
 FALLBACK = PeriodicPlanner(4, 1, grow=GROWTH)
+
+
+def point_based(planner: PeriodicPlanner, model, settings):
+    """Two agents: ``planner``'s MBDP start improved by point-based backups of one agent's layer at
+    a time (``point-periodic`` from the same MBDP controller, so never below it) where EM on the
+    periodic controller is not cheap (it would be kept as found); else ``planner`` itself.
+
+    Examples
+    --------
+    >>> import decpomdp as dp
+    >>> s = dp.Settings()
+    >>> point_based(PeriodicPlanner(5, 0), dp.models.dectiger(), s).name  # EM is cheap there
+    'periodic'
+    >>> point_based(PeriodicPlanner(5, 0), dp.models.get("meeting:3"), s)
+    PointPeriodicPlanner(layers=5, extra=0, grow=0, start_rounds=4)
+    """
+    if model.n_agents > 2 or planner.start != "mbdp":
+        return planner
+    width = planner.width_for(model, settings)
+    if interface_entries(model, [planner.layers * width] * model.n_agents) <= CHEAP:
+        return planner
+    return PointPeriodicPlanner(planner.layers, planner.extra, grow=planner.grow, start_rounds=PERIODIC_ROUNDS)
 
 
 @dataclass(frozen=True)
@@ -194,6 +216,8 @@ class Pipeline:
             sizes = [planner.nodes * (a.observation.size + 1) for a in model.agents]
             if interface_entries(model, sizes) > CHEAP:
                 planner = FALLBACK
+        if isinstance(planner, PeriodicPlanner):
+            planner = point_based(planner, model, settings)
         if k >= len(schedule):  # a later round: no start that would repeat the first round's
             planner = redrawn(planner)
         return planner.name, planner
