@@ -43,12 +43,14 @@ pipeline (``benchmarks/results/quality.md``).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import numbers
 import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse
 
 from ..controllers import JointPolicy, periodic_from_choices
 from ..files import check_memory
@@ -419,11 +421,38 @@ class _Gathered:
         self.O = flat.Obs[ja]  # (Q, S', JO)
         self.shape = tuple(widths) + (flat.S,)
         self.gamma = flat.gamma
+        self._next_widths = tuple(next_widths)
+
+    @functools.cached_property
+    def into_children(self):
+        """The sparse ``(Q', Q x JO)`` 0/1 matrix summing rows over (joint node, joint observation)
+        into the joint node each leads to: ``into_children @ F.reshape(Q * JO, -1)`` adds the
+        rows in (node, observation) order, as ``numpy.add.at(out, child, F)`` does, much faster."""
+        edges = self.child.size
+        rows = int(np.prod(self._next_widths))
+        return scipy.sparse.csr_matrix((np.ones(edges), (self.child.ravel(), np.arange(edges))), shape=(rows, edges))
+
+    @functools.cached_property
+    def to_children(self):
+        """``C[q, s', q']``: the probability of observations leading joint node ``q`` to ``q'`` from
+        state ``s'`` (the observation table summed over the observations into each child), where
+        children are fewer than joint observations, so that a backup touches fewer entries; else None."""
+        Q, JO = self.child.shape
+        rows = int(np.prod(self._next_widths))
+        if rows > JO:
+            return None
+        lead = np.zeros((Q, JO, rows))
+        lead[np.arange(Q)[:, None], np.arange(JO)[None, :], self.child] = 1.0
+        return np.einsum("qso,qop->qsp", self.O, lead)
 
     def values(self, Vn: np.ndarray) -> np.ndarray:
         S = self.R.shape[1]
-        G = Vn.reshape(-1, S)[self.child]  # (Q, JO, S')
-        inner = (self.O * G.transpose(0, 2, 1)).sum(axis=2)  # (Q, S')
+        C = self.to_children
+        if C is not None:
+            inner = np.einsum("qsp,ps->qs", C, Vn.reshape(-1, S))  # (Q, S')
+        else:
+            G = Vn.reshape(-1, S)[self.child]  # (Q, JO, S')
+            inner = (self.O * G.transpose(0, 2, 1)).sum(axis=2)  # (Q, S')
         return (self.R + self.gamma * (self.T @ inner[:, :, None])[:, :, 0]).reshape(self.shape)
 
 

@@ -120,10 +120,10 @@ def _flows(g: _Gathered, D: np.ndarray) -> np.ndarray:
 
 
 def _forward(g: _Gathered, D: np.ndarray) -> np.ndarray:
-    F = _flows(g, D)
-    out = np.zeros((g.R.shape[0], D.shape[1]))
-    np.add.at(out, g.child, F)
-    return out
+    C = g.to_children
+    if C is not None:
+        return np.einsum("qs,qsp->ps", np.einsum("qs,qst->qt", D, g.T), C)
+    return g.into_children @ _flows(g, D).reshape(-1, D.shape[1])
 
 
 def edge_beliefs(flat: _Flat, layers: list, D: list, agent: int, m: int, start: tuple):
