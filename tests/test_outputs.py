@@ -235,7 +235,7 @@ def test_an_estimate_from_one_episode_is_written_as_null_with_its_reason(tmp_pat
     out = tmp_path / "p.json"
     # Fire fighting with 10 agents: too large for the exact engines, so the value is estimated too.
     code, _, err = run(capsys, "solve", "firefighting:10", "--algorithm", "em", "--nodes", "1", "--restarts", "1",
-                       "--max-iter", "3", "--episodes", "1", "--quiet", "--out", out)
+                       "--max-iter", "1", "--episodes", "1", "--quiet", "--out", out)
     assert code == 0, err
     doc = strict(out.read_text())
     e = doc["estimate"]

@@ -52,8 +52,10 @@ def test_the_schedule_takes_turns(problems):
     assert [schedule.planner_for(mars, Settings(), k)[0] for k in range(8)] == [
         "improve", "point-periodic", "point-periodic", "point-periodic", "point-periodic", "open-loop",
         "point-periodic", "point-periodic"]
-    assert schedule.planner_for(mars, Settings(), 9)[1] == dp.planners.PeriodicPlanner(3, 0, start="random",
-                                                                                      grow=pipeline.GROWTH)
+    # In every round: the MBDP start is drawn from the restart's seed (a random start instead, as
+    # where EM is cheap, would be far below it).
+    assert schedule.planner_for(mars, Settings(), 12)[1] == schedule.planner_for(mars, Settings(), 4)[1]
+    assert schedule.planner_for(dp.models.dectiger(), Settings(), 12)[1].start == "random"
 
 
 @pytest.mark.slow

@@ -19,7 +19,11 @@ on every model) by starts drawn from restart ``k``'s own seed
   EM's first restart (under a time limit, on models where the MBDP search
   is cheap, restart 0 takes at most half the time left, so that the
   periodic start after it runs);
-* ``periodic`` (layers x width): MBDP periodic starts, EM, sweeps and growth from them;
+* ``periodic`` (layers x width): MBDP periodic starts, EM, sweeps and growth from them; with two
+  agents, where EM on the periodic controller is not cheap (it would be kept as the search found
+  it), ``point-periodic`` from the same MBDP controller instead (:func:`point_based`), in every
+  round (its MBDP start drawn from the restart's own seed: on a model where the search does
+  not depend on the seed, such a restart repeats the first round's);
 * ``point-periodic`` (above two agents, restart 7): a periodic controller one node wider than
   asked, by point-based backups of one agent's layer at a time (not narrowed by
   ``width ** agents`` joint trees as MBDP's);
@@ -216,9 +220,12 @@ class Pipeline:
             sizes = [planner.nodes * (a.observation.size + 1) for a in model.agents]
             if interface_entries(model, sizes) > CHEAP:
                 planner = FALLBACK
-        if isinstance(planner, PeriodicPlanner):
-            planner = point_based(planner, model, settings)
-        if k >= len(schedule):  # a later round: no start that would repeat the first round's
+        based = point_based(planner, model, settings) if isinstance(planner, PeriodicPlanner) else planner
+        if based is not planner:
+            # Every round: its MBDP start samples belief points from the restart's own seed (on box
+            # pushing and Mars rovers the value varies by seed), where a random start would be far worse.
+            planner = based
+        elif k >= len(schedule):  # a later round: no start that would repeat the first round's
             planner = redrawn(planner)
         return planner.name, planner
 
