@@ -35,8 +35,8 @@ def test_every_evaluation_of_a_pipeline_solve_uses_the_user_s_clusters(factored_
     r = dp.solve(m, method="factored", clusters=CLUSTERS, nodes=1, restarts=4, max_iter=5, seed=0, episodes=0,
                  discount=0.5)
     phases = {h.phase for run in r.runs for h in run.history}
-    assert [run.planner for run in r.runs] == ["best-response", "periodic", "best-response", "open-loop"]
-    assert {"em", "open-loop"} <= phases and phases & {"response", "polish", "grow"}
+    assert [run.planner for run in r.runs] == ["best-response", "periodic", "best-response", "point-periodic"]
+    assert {"em", "point-periodic"} <= phases and phases & {"response", "polish", "grow"}
     assert {name for name, _ in factored_uses} == {"value", "e_step", "node_gains"}
     assert {clusters for _, clusters in factored_uses} == {AS_PLANNED}
 

@@ -38,9 +38,12 @@ def test_the_schedule_takes_turns(problems):
     # controllers of interchangeable agents where there are some, and are best responses elsewhere.
     # Restart 6 transfers a solution of a smaller member of the model's family where there is one.
     many = [schedule.planner_for(dp.models.get("dectiger:3"), Settings(), k)[0] for k in range(7)]
-    assert many == ["best-response", "periodic", "tied", "open-loop", "looped-trees", "mealy", "transfer"]
+    assert many == ["best-response", "periodic", "tied", "point-periodic", "looped-trees", "mealy", "transfer"]
     fire = [schedule.planner_for(dp.models.get("firefighting:3"), Settings(), k)[0] for k in range(6)]
-    assert fire == ["best-response", "periodic", "best-response", "open-loop", "best-response", "mealy"]
+    assert fire == ["best-response", "periodic", "best-response", "point-periodic", "best-response", "mealy"]
+    # Restart 3 is of period 2 (restart 1's is 3), from as many MBDP rounds as restart 1's.
+    assert schedule.planner_for(dp.models.get("firefighting:3"), Settings(), 3)[1] == dp.planners.PointPeriodicPlanner(
+        2, 0, grow=pipeline.GROWTH, start_rounds=dp.planners.periodic.PERIODIC_ROUNDS)
     assert schedule.planner_for(dp.models.get("firefighting:3"), Settings(), 0)[1].grow == pipeline.GROWTH
     # A 1-node Mealy controller on Mars is 256 x 9^2 interface entries: not cheap, a periodic start instead,
     # and EM on that (20 nodes) is not cheap either: its MBDP start improved by point-based backups.

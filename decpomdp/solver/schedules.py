@@ -24,9 +24,9 @@ on every model) by starts drawn from restart ``k``'s own seed
   it), ``point-periodic`` from the same MBDP controller instead (:func:`point_based`), in every
   round (its MBDP start drawn from the restart's own seed: on a model where the search does
   not depend on the seed, such a restart repeats the first round's);
-* ``point-periodic`` (above two agents, restart 7): a periodic controller one node wider than
-  asked, by point-based backups of one agent's layer at a time (not narrowed by
-  ``width ** agents`` joint trees as MBDP's);
+* ``point-periodic`` (above two agents, restarts 3 and 7): a periodic controller of period 2
+  (restart 3), or of 3 layers one node wider than asked (restart 7), by point-based backups of
+  one agent's layer at a time (not narrowed by ``width ** agents`` joint trees as MBDP's);
 * ``tied`` (above two agents, where some agents are interchangeable): the
   same with one controller shared by each class of interchangeable agents;
 * ``looped-trees`` (the same models): every policy tree of the largest
@@ -40,7 +40,7 @@ on every model) by starts drawn from restart ``k``'s own seed
   then takes at most half the time left);
 * ``mealy``: EM from a random 1-node Mealy controller, or, where its EM is
   not cheap, the periodic start :data:`FALLBACK`;
-* ``open-loop``: the best one-node policy, swept and grown.
+* ``open-loop`` (two agents): the best one-node policy, swept and grown.
 
 Growth (:data:`GROWTH` nodes at most per controller, each kept only where the
 value rises, sweeps or best responses after each) follows wherever the
@@ -95,9 +95,12 @@ SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0, grow=GROWTH), MealyPlanner(1), Perio
 #: Where some agents are interchangeable, restart 2 ties their controllers (``tied``) and restart 4
 #: searches every looped tree they can share (``looped-trees``); elsewhere both are ``best-response``.
 #: Where the MBDP search is cheap, restart 0 takes at most :data:`FIRST_SHARE` of a time limit.
-#: Restart 7 is ``point-periodic``: layers one node wider than asked, by one agent's backups at a
-#: time, where MBDP's joint trees would narrow them.
-SCHEDULE_MANY = (_RESPOND, PeriodicPlanner(3, 0, grow=GROWTH), _TIED, OpenLoopPlanner(), _TREES, MealyPlanner(1),
+#: Restarts 3 and 7 are ``point-periodic``, by one agent's backups at a time: restart 3 of period 2
+#: (restart 1's is 3) from restart 1's MBDP rounds (the recycling team of 3 reaches 43.85 there,
+#: where every other start ends at or below EM's 42.96), restart 7 with layers one node wider than
+#: asked, where MBDP's joint trees would narrow them.
+SCHEDULE_MANY = (_RESPOND, PeriodicPlanner(3, 0, grow=GROWTH), _TIED,
+                 PointPeriodicPlanner(2, 0, grow=GROWTH, start_rounds=PERIODIC_ROUNDS), _TREES, MealyPlanner(1),
                  _RESPOND, PointPeriodicPlanner(3, 1, grow=GROWTH))
 
 #: Where the model is a member of a built-in family with a smaller member to solve first
