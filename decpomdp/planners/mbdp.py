@@ -50,13 +50,15 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse
 
 from ..controllers import JointPolicy, periodic_from_choices
 from ..files import check_memory
 from ..models import joint_tables
 from ..inference.bounds import mdp_action_values
 from ..inference.scale import discount_of
+from ..lazy import lazy_module
+
+sp = lazy_module("scipy.sparse")
 
 #: Enumerate the children maps of all agents but one exactly up to this many combinations.
 DEFAULT_MAX_MAPS = 4096
@@ -430,7 +432,7 @@ class _Gathered:
         rows in (node, observation) order, as ``numpy.add.at(out, child, F)`` does, much faster."""
         edges = self.child.size
         rows = int(np.prod(self._next_widths))
-        return scipy.sparse.csr_matrix((np.ones(edges), (self.child.ravel(), np.arange(edges))), shape=(rows, edges))
+        return sp.csr_matrix((np.ones(edges), (self.child.ravel(), np.arange(edges))), shape=(rows, edges))
 
     @functools.cached_property
     def to_children(self):
