@@ -443,6 +443,8 @@ class _Gathered:
         rows = int(np.prod(self._next_widths))
         if rows > JO:
             return None
+        check_memory(8 * Q * JO * rows, f"the map of {Q:,} joint nodes' {JO:,} joint observations to {rows:,} children",
+                     "use narrower layers")
         lead = np.zeros((Q, JO, rows))
         lead[np.arange(Q)[:, None], np.arange(JO)[None, :], self.child] = 1.0
         return np.einsum("qso,qop->qsp", self.O, lead)
