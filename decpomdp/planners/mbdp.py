@@ -423,7 +423,7 @@ class _Gathered:
         self.O = flat.Obs[ja]  # (Q, S', JO)
         self.shape = tuple(widths) + (flat.S,)
         self.gamma = flat.gamma
-        self._next_widths = tuple(next_widths)
+        self.children = int(np.prod(next_widths))  # joint nodes of the next layer
 
     @functools.cached_property
     def into_children(self):
@@ -431,8 +431,7 @@ class _Gathered:
         into the joint node each leads to: ``into_children @ F.reshape(Q * JO, -1)`` adds the
         rows in (node, observation) order, as ``numpy.add.at(out, child, F)`` does, much faster."""
         edges = self.child.size
-        rows = int(np.prod(self._next_widths))
-        return sp.csr_matrix((np.ones(edges), (self.child.ravel(), np.arange(edges))), shape=(rows, edges))
+        return sp.csr_matrix((np.ones(edges), (self.child.ravel(), np.arange(edges))), shape=(self.children, edges))
 
     @functools.cached_property
     def to_children(self):
@@ -440,7 +439,7 @@ class _Gathered:
         state ``s'`` (the observation table summed over the observations into each child), where
         children are fewer than joint observations, so that a backup touches fewer entries; else None."""
         Q, JO = self.child.shape
-        rows = int(np.prod(self._next_widths))
+        rows = self.children
         if rows > JO:
             return None
         check_memory(8 * Q * JO * rows, f"the map of {Q:,} joint nodes' {JO:,} joint observations to {rows:,} children",

@@ -96,9 +96,9 @@ SCHEDULE = (_IMPROVE, PeriodicPlanner(3, 0, grow=GROWTH), MealyPlanner(1), Perio
 #: searches every looped tree they can share (``looped-trees``); elsewhere both are ``best-response``.
 #: Where the MBDP search is cheap, restart 0 takes at most :data:`FIRST_SHARE` of a time limit.
 #: Restarts 3 and 7 are ``point-periodic``, by one agent's backups at a time: restart 3 of period 2
-#: (restart 1's is 3) from restart 1's MBDP rounds (the recycling team of 3 reaches 43.85 there,
-#: where every other start ends at or below EM's 42.96), restart 7 with layers one node wider than
-#: asked, where MBDP's joint trees would narrow them.
+#: (restart 1's is 3) from restart 1's MBDP rounds (on the recycling team of 3 the one start above
+#: EM, ``benchmarks/results/quality-many-600-recycle3.md``), restart 7 with layers one node wider
+#: than asked, where MBDP's joint trees would narrow them.
 SCHEDULE_MANY = (_RESPOND, PeriodicPlanner(3, 0, grow=GROWTH), _TIED,
                  PointPeriodicPlanner(2, 0, grow=GROWTH, start_rounds=PERIODIC_ROUNDS), _TREES, MealyPlanner(1),
                  _RESPOND, PointPeriodicPlanner(3, 1, grow=GROWTH))
